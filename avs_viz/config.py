@@ -1,0 +1,231 @@
+"""Configuration: small frozen dataclasses, one place for every default.
+
+``ControllerConfig`` is what the controller may know (gains, filter settings, the desired
+image feature, the robot's published joint limits). ``WorldConfig`` is the simulated truth
+(arm, rig, scene, target path, vision). ``RunConfig`` bundles both with the run length and
+seed. The CLI (``avs_viz.cli``) is built from these fields.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+
+from .errors import ConfigError
+
+MODES = ("conventional", "extended")
+MODELS = ("paper", "affine", "projective")
+MIN_LANDMARKS = {"paper": 3, "affine": 4, "projective": 5}
+PATHS = ("line", "circle", "eight", "random")
+VISIONS = ("render", "geometric")
+ARMS = ("panda", "ur5")
+ESTIMATORS = ("rls", "broyden")
+
+#: The six target speeds of the paper's Table 1 [mm/s].
+TABLE1_SPEEDS = (150, 300, 600, 750, 900, 1200)
+
+
+def _check(cond: bool, msg: str) -> None:
+    if not cond:
+        raise ConfigError(msg)
+
+
+def _finite_number(x, name: str) -> None:
+    _check(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x), f"{name} must be a finite number, got {x!r}")
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    """What the controller is told. It never sees the world's truth.
+
+    Attributes:
+        mode: ``"conventional"`` (estimator fed the whole observed change, no feed-forward)
+            or ``"extended"`` (estimator fed the VSTIF self-motion part, eq. 26; the target's
+            image motion, eq. 27, fed forward as in eq. 29).
+        model: stationary-point transition model for the VSTIF (``vstif.MODELS``).
+        gain: feedback gain K of eq. 29 (K = gain * I) [1/s].
+        rho: RLS forgetting factor, ``0 < rho <= 1``.
+        estimator: ``"rls"`` or ``"broyden"``.
+        broyden_alpha: Broyden step, used when ``estimator == "broyden"``.
+        p0, trace_max: RLS initial covariance scale and bound on trace(P) [1/rad^2].
+        damping: damped pseudo-inverse, ``lambda = damping * sigma_max(J)``.
+        u_max: joint-speed clamp as a fraction of each joint's velocity limit.
+        null_gain: gain of the null-space pull towards the posture at the start [1/s].
+        latency_ticks: ticks between an image and the command it produces; the controller
+            predicts the feature across them (its own pending commands and, in extended
+            mode, the target's motion).
+        ff_meas_noise_px: measurement noise [px] of the target-motion tracking filter.
+        ff_accel_px_s2: process noise of that filter: the target's image acceleration [px/s^2].
+        ff_maneuver_gate: normalised innovation above which the filter re-opens its
+            covariance (a reversal of the target's motion).
+        explore_step: joint step of the initial exploration [rad].
+        x_od: desired feature ``[x1, y1, x2, y2]`` [px]; ``None`` is the centre of both images.
+        dt: control period T [s].
+    """
+
+    mode: str = "extended"
+    model: str = "projective"
+    gain: float = 8.0
+    rho: float = 0.97
+    estimator: str = "rls"
+    broyden_alpha: float = 0.3
+    p0: float = 10.0
+    trace_max: float = 200.0
+    damping: float = 0.01
+    u_max: float = 0.9
+    null_gain: float = 0.5
+    latency_ticks: int = 1
+    ff_meas_noise_px: float = 0.5
+    ff_accel_px_s2: float = 300.0
+    ff_maneuver_gate: float = 4.0
+    explore_step: float = 0.01
+    x_od: tuple[float, float, float, float] | None = None
+    dt: float = 1.0 / 30.0
+
+    def __post_init__(self):
+        _check(self.mode in MODES, f"unknown mode {self.mode!r}; choose one of {', '.join(MODES)}")
+        _check(self.model in MODELS, f"unknown model {self.model!r}; choose one of {', '.join(MODELS)}")
+        _check(self.estimator in ESTIMATORS, f"unknown estimator {self.estimator!r}; choose one of {', '.join(ESTIMATORS)}")
+        for name in ("gain", "rho", "broyden_alpha", "p0", "trace_max", "damping", "u_max", "null_gain",
+                     "ff_meas_noise_px", "ff_accel_px_s2", "ff_maneuver_gate", "explore_step", "dt"):
+            _finite_number(getattr(self, name), name)
+        _check(self.gain >= 0, f"gain must be >= 0, got {self.gain}")
+        _check(0 < self.rho <= 1, f"rho must be in (0, 1], got {self.rho}")
+        _check(0 < self.broyden_alpha <= 1, f"broyden_alpha must be in (0, 1], got {self.broyden_alpha}")
+        _check(self.p0 > 0 and self.trace_max > 0, "p0 and trace_max must be positive")
+        _check(self.damping >= 0, f"damping must be >= 0, got {self.damping}")
+        _check(0 < self.u_max <= 1, f"u_max must be in (0, 1], got {self.u_max}")
+        _check(self.null_gain >= 0, f"null_gain must be >= 0, got {self.null_gain}")
+        _check(isinstance(self.latency_ticks, int) and 0 <= self.latency_ticks <= 30,
+               f"latency must be a whole number of ticks from 0 to 30, got {self.latency_ticks!r}")
+        _check(self.ff_meas_noise_px > 0 and self.ff_accel_px_s2 > 0 and self.ff_maneuver_gate > 0,
+               "feed-forward filter settings must be positive")
+        _check(0 < self.explore_step <= 0.2, f"explore_step must be in (0, 0.2] rad, got {self.explore_step}")
+        _check(self.dt > 0, f"dt must be positive, got {self.dt}")
+        if self.x_od is not None:
+            _check(len(self.x_od) == 4 and all(math.isfinite(float(v)) for v in self.x_od), "x_od must be 4 finite numbers")
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """The simulated truth: arm, rig, scene, target and vision.
+
+    Attributes:
+        arm: ``"panda"`` (7 DOF, redundant like the paper's PA10) or ``"ur5"`` (6 DOF).
+        focal_px: focal length [px]; 324 px makes 150 mm/s at 1.5 m project to ~32 px/s.
+        width, height: image size [px].
+        baseline: stereo baseline [m].
+        vergence_m: distance at which the toed-in optical axes cross [m].
+        target_distance: target's distance from the rig at the start [m].
+        landmark_distance: mean landmark distance from the rig [m].
+        landmarks: number of stationary landmarks seen by both cameras.
+        calibration_marks: extra marks used once, offline, for the 8-point rectification.
+        path: target path, one of ``PATHS``.
+        speed_mm_s: target speed along its path [mm/s].
+        amplitude_m: half-length of the line / radius of the circle and eight [m].
+        vision: ``"render"`` (OpenCV images + template tracking) or ``"geometric"``
+            (projection + Gaussian pixel noise).
+        noise_px: Gaussian noise added to each measured pixel coordinate [px]; ``None``
+            means 0.3 in geometric vision and 0 in render vision (the tracker's own error).
+        image_noise_gray: sensor noise of rendered images [grey levels].
+        marker_size, target_size: side of landmark/calibration markers and the target [m].
+    """
+
+    arm: str = "panda"
+    focal_px: float = 324.0
+    width: int = 640
+    height: int = 480
+    baseline: float = 0.1
+    vergence_m: float = 1.5
+    target_distance: float = 1.5
+    landmark_distance: float = 1.4
+    landmarks: int = 12
+    calibration_marks: int = 5
+    path: str = "line"
+    speed_mm_s: float = 150.0
+    amplitude_m: float = 0.3
+    vision: str = "render"
+    noise_px: float | None = None
+    image_noise_gray: float = 2.0
+    marker_size: float = 0.1
+    target_size: float = 0.12
+
+    def __post_init__(self):
+        _check(self.arm in ARMS, f"unknown arm {self.arm!r}; choose one of {', '.join(ARMS)}")
+        _check(self.path in PATHS, f"unknown path {self.path!r}; choose one of {', '.join(PATHS)}")
+        _check(self.vision in VISIONS, f"unknown vision {self.vision!r}; choose one of {', '.join(VISIONS)}")
+        for name in ("focal_px", "baseline", "vergence_m", "target_distance", "landmark_distance", "speed_mm_s",
+                     "amplitude_m", "image_noise_gray", "marker_size", "target_size"):
+            _finite_number(getattr(self, name), name)
+        _check(self.focal_px > 0, f"focal length must be positive, got {self.focal_px}")
+        _check(isinstance(self.width, int) and isinstance(self.height, int) and 64 <= self.width <= 4096 and 64 <= self.height <= 4096,
+               f"image size must be whole numbers from 64 to 4096 px, got {self.width}x{self.height}")
+        _check(0.01 <= self.baseline <= 1.0, f"baseline must be in [0.01, 1] m, got {self.baseline}")
+        _check(self.vergence_m > 0.2, f"vergence distance must be > 0.2 m, got {self.vergence_m}")
+        _check(0.5 <= self.target_distance <= 5.0, f"target distance must be in [0.5, 5] m, got {self.target_distance}")
+        _check(0.5 <= self.landmark_distance <= 5.0, f"landmark distance must be in [0.5, 5] m, got {self.landmark_distance}")
+        _check(isinstance(self.landmarks, int) and 3 <= self.landmarks <= 100, f"landmarks must be a whole number from 3 to 100, got {self.landmarks!r}")
+        _check(isinstance(self.calibration_marks, int) and 0 <= self.calibration_marks <= 50, "calibration_marks must be from 0 to 50")
+        _check(self.landmarks + self.calibration_marks >= 8,
+               f"rectification needs >= 8 marks: landmarks + calibration marks = {self.landmarks + self.calibration_marks}")
+        _check(0 <= self.speed_mm_s <= 5000, f"speed must be in [0, 5000] mm/s, got {self.speed_mm_s}")
+        _check(0 < self.amplitude_m <= 1.0, f"path amplitude must be in (0, 1] m, got {self.amplitude_m}")
+        if self.noise_px is not None:
+            _finite_number(self.noise_px, "noise")
+            _check(0 <= self.noise_px <= 20, f"pixel noise must be in [0, 20] px, got {self.noise_px}")
+        _check(0 <= self.image_noise_gray <= 50, "image noise must be in [0, 50] grey levels")
+        _check(0.01 <= self.marker_size <= 0.5 and 0.01 <= self.target_size <= 0.5, "marker sizes must be in [0.01, 0.5] m")
+
+    @property
+    def pixel_noise(self) -> float:
+        """The effective pixel noise [px]."""
+        if self.noise_px is not None:
+            return float(self.noise_px)
+        return 0.3 if self.vision == "geometric" else 0.0
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """One simulated run.
+
+    Attributes:
+        world, controller: see their classes.
+        duration: tracking time after the exploration [s].
+        seed: seeds every random choice of the run (scene, noise, random path).
+        settle_s: the metrics skip this much at the start of tracking [s].
+    """
+
+    world: WorldConfig = field(default_factory=WorldConfig)
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    duration: float = 20.0
+    seed: int = 0
+    settle_s: float = 1.0
+
+    def __post_init__(self):
+        _finite_number(self.duration, "duration")
+        _check(0 < self.duration <= 24 * 3600, f"duration must be in (0, 86400] s, got {self.duration}")
+        _check(isinstance(self.seed, int) and 0 <= self.seed < 2**63, f"seed must be a non-negative whole number, got {self.seed!r}")
+        _finite_number(self.settle_s, "settle_s")
+        _check(0 <= self.settle_s < self.duration, f"settling time must be in [0, duration), got {self.settle_s}")
+        need = MIN_LANDMARKS[self.controller.model]
+        _check(self.world.landmarks >= need,
+               f"the {self.controller.model!r} model needs at least {need} landmarks, got {self.world.landmarks}")
+
+    def with_(self, **changes) -> "RunConfig":
+        """A copy with fields of the run, the world or the controller changed by name."""
+        run_names = {f.name for f in fields(RunConfig)}
+        world_names = {f.name for f in fields(WorldConfig)}
+        ctrl_names = {f.name for f in fields(ControllerConfig)}
+        run_kw, world_kw, ctrl_kw = {}, {}, {}
+        for k, v in changes.items():
+            if k in run_names:
+                run_kw[k] = v
+            elif k in world_names:
+                world_kw[k] = v
+            elif k in ctrl_names:
+                ctrl_kw[k] = v
+            else:
+                raise ConfigError(f"unknown setting {k!r}")
+        world = replace(self.world, **world_kw) if world_kw else self.world
+        ctrl = replace(self.controller, **ctrl_kw) if ctrl_kw else self.controller
+        return replace(self, world=world, controller=ctrl, **run_kw)

@@ -1,0 +1,391 @@
+"""The adaptive binocular visual-servoing controller (paper Sec. 4, eq. 29).
+
+The controller sees an :class:`Observation` (tracked pixels and joint values) and nothing
+else: no arm model, no intrinsics, no baseline, no hand-eye pose, no target path. Its
+knowledge is the :class:`~avs_viz.config.ControllerConfig`, the robot's published joint
+limits and, once, the pixel positions of marks seen by both cameras for rectification.
+
+Per tick ``k`` (extended mode):
+
+1. the VSTIF ``x'_o(k)`` is predicted from the landmarks (eqs. 21-25) and the observed change
+   split into self-motion ``dx'_o = x'_o(k) - x_o(k-1)`` (eq. 26) and target motion
+   ``dx'_ro = x_o(k) - x'_o(k)`` (eq. 27);
+2. the Jacobian estimate is updated with ``(dtheta, dx'_o)`` (eq. 6);
+3. the target's image motion is tracked by a constant-velocity Kalman filter on the
+   accumulated ``dx'_ro`` (the raw finite difference carries the pixel noise);
+4. the feature is predicted across the latency (own pending commands, target motion);
+5. ``u = J^+ (K (x_od - x_pred) - v_ro)`` (eq. 29) with a damped pseudo-inverse, plus a
+   null-space pull towards the start posture, clamped to the joint limits.
+
+Conventional mode: the estimator gets the whole observed change and ``v_ro = 0``.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from .config import MIN_LANDMARKS, ControllerConfig
+from .errors import AVSError, ConfigError
+from .jacobian import BroydenJacobian, JacobianEstimator, RLSJacobian, exploration_moves, jacobian_from_exploration
+from .stereo import StereoRectifier
+from .vstif import split_motion
+
+
+@dataclass(frozen=True)
+class Observation:
+    """What the controller receives each tick: copies, never views of world state.
+
+    Attributes:
+        t: time [s].
+        theta: measured joint values, (n,) [rad].
+        target_left, target_right: tracked target centre in each image, (2,) [px].
+        target_ok: the tracker has the target in both images.
+        landmarks_left, landmarks_right: tracked landmarks, (L, 2) [px].
+        landmarks_ok: per landmark, tracked in both images, (L,).
+    """
+
+    t: float
+    theta: np.ndarray
+    target_left: np.ndarray
+    target_right: np.ndarray
+    target_ok: bool
+    landmarks_left: np.ndarray
+    landmarks_right: np.ndarray
+    landmarks_ok: np.ndarray
+
+    @property
+    def x_o(self) -> np.ndarray:
+        """Target feature ``[x1, y1, x2, y2]`` [px]."""
+        return np.concatenate([self.target_left, self.target_right])
+
+
+@dataclass(frozen=True)
+class JointLimits:
+    """The robot's published joint limits (a spec sheet, not its kinematics)."""
+
+    lower: np.ndarray  # (n,) [rad]
+    upper: np.ndarray  # (n,) [rad]
+    velocity: np.ndarray  # (n,) [rad/s]
+
+    def __post_init__(self):
+        lo, hi, v = (np.asarray(a, dtype=float) for a in (self.lower, self.upper, self.velocity))
+        if not (lo.shape == hi.shape == v.shape and lo.ndim == 1):
+            raise ConfigError("joint limits must be three arrays of the same length")
+        if not (np.all(hi > lo) and np.all(v > 0)):
+            raise ConfigError("joint limits need upper > lower and positive velocity limits")
+
+
+class TargetMotionFilter:
+    """Constant-velocity Kalman filter per feature coordinate, on the accumulated target motion.
+
+    The measurement is ``s(k) = sum_j dx'_ro(j)`` (eq. 27 summed): the target's path in a
+    virtually static image, whose noise does not accumulate as a finite difference's does.
+    A normalised innovation above ``gate`` (a reversal) re-opens the covariance, so the
+    velocity estimate follows a manoeuvre within a few ticks instead of lagging behind it.
+    """
+
+    def __init__(self, m: int, dt: float, meas_noise_px: float, accel_px_s2: float, gate: float):
+        self.m, self.dt = m, dt
+        self.R = meas_noise_px**2
+        q = accel_px_s2**2
+        self.Q = q * np.array([[dt**4 / 4, dt**3 / 2], [dt**3 / 2, dt**2]])
+        self.gate = gate
+        self.reset()
+
+    def reset(self) -> None:
+        self.s_meas = np.zeros(self.m)
+        self.x = np.zeros((self.m, 2))  # per coordinate: position [px], velocity [px/s]
+        self.P = np.tile(np.diag([self.R, 1e4]), (self.m, 1, 1))
+        self.n = 0
+
+    @property
+    def velocity(self) -> np.ndarray:
+        return self.x[:, 1].copy() if self.n >= 2 else np.zeros(self.m)
+
+    def update(self, dx_target: np.ndarray) -> np.ndarray:
+        """Fold in one step's target motion [px]; returns the velocity estimate [px/s]."""
+        self.s_meas = self.s_meas + dx_target
+        dt = self.dt
+        # predict
+        x = self.x
+        x[:, 0] += dt * x[:, 1]
+        P = self.P
+        P00 = P[:, 0, 0] + 2 * dt * P[:, 0, 1] + dt * dt * P[:, 1, 1] + self.Q[0, 0]
+        P01 = P[:, 0, 1] + dt * P[:, 1, 1] + self.Q[0, 1]
+        P11 = P[:, 1, 1] + self.Q[1, 1]
+        y = self.s_meas - x[:, 0]
+        S = P00 + self.R
+        burst = y * y / S > self.gate**2
+        if np.any(burst):
+            # manoeuvre: open the velocity covariance of the coordinates that jumped
+            P11 = np.where(burst, P11 + (y / (2 * dt)) ** 2 + 1e2, P11)
+            P00 = np.where(burst, P00 + y * y, P00)
+            S = P00 + self.R
+        K0 = P00 / S
+        K1 = P01 / S
+        x[:, 0] += K0 * y
+        x[:, 1] += K1 * y
+        P[:, 0, 0] = (1 - K0) * P00
+        P[:, 0, 1] = P[:, 1, 0] = (1 - K0) * P01
+        P[:, 1, 1] = P11 - K1 * P01
+        self.n += 1
+        return self.velocity
+
+
+@dataclass
+class ControllerStatus:
+    """A snapshot of the controller's internals for display and evaluation (copies)."""
+
+    phase: str
+    mode: str
+    model: str
+    J: np.ndarray
+    x_prime: np.ndarray | None
+    v_target: np.ndarray
+    u: np.ndarray
+    landmarks_used: int
+    notice: str = ""
+    fit_residual_px: float = float("nan")
+    extra: dict = field(default_factory=dict)
+
+
+class AVSController:
+    """Adaptive visual servoing, conventional or extended (paper eq. 29).
+
+    Args:
+        config: gains, mode, model, filter settings.
+        limits: the robot's published joint limits.
+        image_size: ``(width, height)`` [px]; sets the default ``x_od`` (image centres).
+    """
+
+    def __init__(self, config: ControllerConfig, limits: JointLimits, image_size: tuple[int, int]):
+        self.config = config
+        self.limits = limits
+        self.n = len(limits.lower)
+        self.m = 4
+        self.image_size = image_size
+        self.rectifier: StereoRectifier | None = None
+        self.estimator: JacobianEstimator | None = None
+        self.filter = TargetMotionFilter(self.m, config.dt, config.ff_meas_noise_px, config.ff_accel_px_s2, config.ff_maneuver_gate)
+        self._restart()
+
+    # ------------------------------------------------------------------ set-up
+    @property
+    def x_od(self) -> np.ndarray:
+        if self.config.x_od is not None:
+            return np.asarray(self.config.x_od, dtype=float)
+        w, h = self.image_size
+        return np.array([w / 2.0, h / 2.0, w / 2.0, h / 2.0])
+
+    def calibrate(self, pts_left: np.ndarray, pts_right: np.ndarray, max_residual_px: float = 3.0) -> StereoRectifier:
+        """Offline: rectification from >= 8 marks seen by both cameras (paper Sec. 2.3).
+
+        Raises ``RectificationError`` on degenerate or failed calibration (a row residual
+        above ``max_residual_px`` included); the controller keeps no half-built state then.
+        """
+        rect = StereoRectifier.from_correspondences(pts_left, pts_right, image_size=self.image_size,
+                                                    max_residual_px=max_residual_px)
+        self.rectifier = rect
+        return rect
+
+    def _restart(self) -> None:
+        self.phase = "explore"
+        self._moves = exploration_moves(self.n, self.config.explore_step)
+        self._tick = 0
+        self._explore_data: list[tuple[np.ndarray, np.ndarray]] = []
+        self._prev: Observation | None = None
+        self._pending: deque[np.ndarray] = deque(maxlen=max(self.config.latency_ticks, 1))
+        for _ in range(self.config.latency_ticks):
+            self._pending.append(np.zeros(self.n))
+        self.theta_home: np.ndarray | None = None
+        self.filter.reset()
+        self.status = ControllerStatus("explore", self.config.mode, self.config.model, np.zeros((self.m, self.n)),
+                                       None, np.zeros(self.m), np.zeros(self.n), 0)
+
+    def reset(self) -> None:
+        """Forget the Jacobian estimate and explore again, as a restart would."""
+        self.estimator = None
+        self._restart()
+
+    def set_params(self, **changes) -> None:
+        """Change settings live (gain, rho, mode, model, ...); validated before anything changes."""
+        new = replace(self.config, **changes)
+        latency_changed = new.latency_ticks != self.config.latency_ticks
+        self.config = new
+        if isinstance(self.estimator, RLSJacobian):
+            self.estimator.rho = new.rho
+        if isinstance(self.estimator, BroydenJacobian):
+            self.estimator.alpha = new.broyden_alpha
+        if latency_changed:
+            self._pending = deque([np.zeros(self.n)] * new.latency_ticks, maxlen=max(new.latency_ticks, 1))
+        if "mode" in changes or "model" in changes:
+            self.filter.reset()
+
+    def _make_estimator(self, J0: np.ndarray) -> JacobianEstimator:
+        c = self.config
+        if c.estimator == "rls":
+            return RLSJacobian(J0, rho=c.rho, p0=c.p0, trace_max=c.trace_max)
+        return BroydenJacobian(J0, alpha=c.broyden_alpha)
+
+    @property
+    def J(self) -> np.ndarray | None:
+        return None if self.estimator is None else self.estimator.J.copy()
+
+    # ------------------------------------------------------------------ loop
+    def step(self, obs: Observation) -> np.ndarray:
+        """One control tick: observation in, joint-velocity command out [rad/s], (n,)."""
+        if self.rectifier is None:
+            raise AVSError("controller not calibrated: call calibrate() with the stereo marks first")
+        if self.phase == "explore":
+            u = self._explore(obs)
+        else:
+            u = self._track(obs)
+        u = self._guard(obs.theta, u)
+        if self.config.latency_ticks > 0:
+            self._pending.append(u.copy())
+        self._prev = obs
+        self.status.u = u.copy()
+        return u
+
+    def _explore(self, obs: Observation) -> np.ndarray:
+        """Exploratory joint moves with the target still; J0 by least squares (METHOD Sec. 5)."""
+        prev = self._prev
+        if prev is not None and obs.target_ok and prev.target_ok:
+            self._explore_data.append((obs.theta - prev.theta, obs.x_o - prev.x_o))
+        k = self._tick
+        self._tick += 1
+        if k < len(self._moves):
+            return self._moves[k] / self.config.dt
+        if k < len(self._moves) + self.config.latency_ticks + 2:
+            return np.zeros(self.n)  # let the pipeline flush
+        dth = np.array([d for d, _ in self._explore_data if np.linalg.norm(d) > 1e-6])
+        dxs = np.array([x for d, x in self._explore_data if np.linalg.norm(d) > 1e-6])
+        try:
+            J0 = jacobian_from_exploration(dth, dxs) if len(dth) else None
+        except ValueError:
+            J0 = None
+        if J0 is None:
+            self.status.notice = "exploration failed (target not tracked); exploring again"
+            self._restart()
+            return np.zeros(self.n)
+        if self.estimator is None:
+            self.estimator = self._make_estimator(J0)
+        else:
+            self.estimator.reset(J0)
+        self.phase = "track"
+        self.theta_home = obs.theta.copy()
+        self.filter.reset()
+        self.status.phase = "track"
+        self.status.J = J0.copy()
+        self.status.notice = ""
+        return np.zeros(self.n)
+
+    def _track(self, obs: Observation) -> np.ndarray:
+        c = self.config
+        prev = self._prev
+        est = self.estimator
+        x_o = obs.x_o
+        status = self.status
+        status.mode, status.model = c.mode, c.model
+        status.x_prime = None
+        status.notice = ""
+        if not obs.target_ok:
+            status.notice = "target lost: holding still, Jacobian frozen"
+            self.filter.reset()
+            return np.zeros(self.n)
+        if prev is not None and prev.target_ok:
+            dtheta = obs.theta - prev.theta
+            dx_obs = x_o - prev.x_o
+            if c.mode == "extended":
+                split = self._split(prev, obs)
+                if split is not None:
+                    est.update(dtheta, split.dx_self)
+                    status.x_prime = split.x_prime.copy()
+                    status.fit_residual_px = split.fit_residual_px
+                    self.filter.update(split.dx_target)
+                else:
+                    status.notice = "too few landmarks for the transition: Jacobian frozen, no feed-forward"
+            else:
+                est.update(dtheta, dx_obs)
+        u, v_ro = servo_command(c, est.J, self.x_od, x_o, obs.theta, self.filter.velocity if c.mode == "extended" else None,
+                                self._pending, self.theta_home)
+        status.v_target = v_ro
+        status.J = est.J.copy()
+        return u
+
+    def _split(self, prev: Observation, obs: Observation):
+        ok = prev.landmarks_ok & obs.landmarks_ok
+        model = self.config.model
+        if ok.sum() < MIN_LANDMARKS[model]:
+            if ok.sum() >= MIN_LANDMARKS["paper"]:
+                model = "paper"
+            else:
+                return None
+        self.status.landmarks_used = int(ok.sum())
+        try:
+            return split_motion(self.rectifier, prev.landmarks_left[ok], prev.landmarks_right[ok],
+                                obs.landmarks_left[ok], obs.landmarks_right[ok], prev.x_o, obs.x_o, model=model)
+        except ValueError:
+            return None
+
+    def _guard(self, theta: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """No non-finite or out-of-limit command ever leaves the controller."""
+        u = np.asarray(u, dtype=float)
+        if u.shape != (self.n,) or not np.isfinite(u).all():
+            self.status.notice = "non-finite command suppressed"
+            return np.zeros(self.n)
+        lim = self.limits
+        vmax = self.config.u_max * np.asarray(lim.velocity)
+        scale = np.max(np.abs(u) / vmax)
+        if scale > 1.0:
+            u = u / scale
+        # do not drive further into a joint limit (margin covers the pipeline latency)
+        margin = 0.02 + vmax * self.config.dt * (self.config.latency_ticks + 1)
+        u = np.where((theta >= lim.upper - margin) & (u > 0), 0.0, u)
+        u = np.where((theta <= lim.lower + margin) & (u < 0), 0.0, u)
+        return u
+
+
+def servo_command(c: ControllerConfig, J: np.ndarray, x_od: np.ndarray, x_o: np.ndarray, theta: np.ndarray,
+                  v_ro: np.ndarray | None, pending, theta_home: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """The control law of eq. 29 with latency prediction and a null-space posture term.
+
+    .. math:: u = \\hat J^+ (K (x_{od} - x_{pred}) - \\dot x'_{ro}) + (I - \\hat J^+ \\hat J) k_n (\\theta_h - \\theta)
+
+    where ``x_pred = x_o + sum_pending J u_i T + N T v_ro`` is the feature predicted to the
+    moment the command takes effect (``N`` = latency ticks).
+
+    Args:
+        c: the settings (gain, damping, latency, null gain, dt).
+        J: Jacobian estimate, (m, n) [px/rad].
+        x_od, x_o: desired and measured feature, (m,) [px].
+        theta: joint values, (n,) [rad].
+        v_ro: target image velocity [px/s] to feed forward, (m,); ``None`` for conventional AVS.
+        pending: the commands issued but not yet applied, oldest first, each (n,) [rad/s].
+        theta_home: posture the null-space term pulls towards, (n,) or ``None``.
+
+    Returns:
+        ``(u, v_ro)``: joint velocity (n,) [rad/s] before clamping, and the feed-forward used.
+    """
+    m, n = J.shape
+    v = np.zeros(m) if v_ro is None else np.asarray(v_ro, dtype=float)
+    x_pred = np.array(x_o, dtype=float)
+    if c.latency_ticks > 0:
+        for u_p in pending:
+            x_pred += J @ u_p * c.dt
+        x_pred += v * (c.latency_ticks * c.dt)
+    J_pinv = damped_pinv(J, c.damping)
+    u = J_pinv @ (c.gain * (x_od - x_pred) - v)
+    if c.null_gain > 0 and theta_home is not None:
+        u += (np.eye(n) - J_pinv @ J) @ (c.null_gain * (theta_home - theta))
+    return u, v.copy()
+
+
+def damped_pinv(J: np.ndarray, damping: float) -> np.ndarray:
+    """Damped pseudo-inverse ``J^T (J J^T + lambda^2 I)^-1`` with ``lambda = damping * sigma_max``."""
+    JJt = J @ J.T
+    lam2 = (damping**2) * max(np.linalg.eigvalsh(JJt)[-1], 1e-12)
+    return J.T @ np.linalg.inv(JJt + lam2 * np.eye(J.shape[0]))

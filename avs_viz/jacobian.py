@@ -1,0 +1,188 @@
+"""Online estimation of the image Jacobian ``J_o = dx_o/dtheta`` (paper eqs. 3, 5, 6).
+
+Two estimators share one interface, ``update(dtheta, dx)`` and the current estimate ``J``:
+
+* :class:`RLSJacobian`: exponentially weighted recursive least squares (Hosoda & Asada,
+  the paper's ref. [1]), one shared ``n x n`` covariance ``P``:
+
+  .. math::
+
+      s = \\rho + \\Delta\\theta^T P \\Delta\\theta, \\quad
+      J \\leftarrow J + (\\Delta x - J \\Delta\\theta) \\Delta\\theta^T P / s, \\quad
+      P \\leftarrow (P - P \\Delta\\theta \\Delta\\theta^T P / s) / \\rho
+
+* :class:`BroydenJacobian`: the rank-one Broyden update (Jagersand 1997)
+
+  .. math:: J \\leftarrow J + \\alpha (\\Delta x - J \\Delta\\theta) \\Delta\\theta^T / (\\Delta\\theta^T \\Delta\\theta)
+
+In conventional AVS ``dx`` is the whole observed change of the target feature; in extended
+AVS it is the VSTIF self-motion part (eq. 26), so the estimate is not biased by the
+target's own motion.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .errors import ConfigError
+
+
+def _finite(*arrays: np.ndarray) -> bool:
+    return all(np.isfinite(a).all() for a in arrays)
+
+
+class JacobianEstimator:
+    """Common interface of the online estimators.
+
+    Args:
+        J0: initial estimate, (m, n).
+        min_step: an update is skipped when ``|dtheta| < min_step`` [rad] (no information).
+    """
+
+    def __init__(self, J0: np.ndarray, min_step: float = 1e-5):
+        J0 = np.array(J0, dtype=float)
+        if J0.ndim != 2 or not np.isfinite(J0).all():
+            raise ConfigError("initial Jacobian must be a finite (m, n) matrix")
+        if min_step < 0:
+            raise ConfigError(f"min_step must be >= 0, got {min_step}")
+        self.J = J0  # (m, n)
+        self.min_step = float(min_step)
+        self.frozen = False
+        self.n_updates = 0
+        self.n_skipped = 0
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.J.shape
+
+    def update(self, dtheta: np.ndarray, dx: np.ndarray) -> bool:
+        """Fold in one observed pair ``dx ~ J dtheta``. Returns True when ``J`` changed.
+
+        Non-finite input, a tiny ``dtheta`` or a frozen estimator leave the state as it was.
+        """
+        dtheta = np.asarray(dtheta, dtype=float).reshape(-1)
+        dx = np.asarray(dx, dtype=float).reshape(-1)
+        m, n = self.J.shape
+        if dtheta.shape != (n,) or dx.shape != (m,):
+            raise ValueError(f"update expects dtheta ({n},) and dx ({m},), got {dtheta.shape} and {dx.shape}")
+        if self.frozen or not _finite(dtheta, dx) or np.linalg.norm(dtheta) < self.min_step:
+            self.n_skipped += 1
+            return False
+        J_new = self._update(dtheta, dx)
+        if J_new is None or not np.isfinite(J_new).all():
+            self.n_skipped += 1
+            return False
+        self.J = J_new
+        self.n_updates += 1
+        return True
+
+    def _update(self, dtheta: np.ndarray, dx: np.ndarray) -> np.ndarray | None:
+        raise NotImplementedError
+
+    def reset(self, J0: np.ndarray) -> None:
+        self.J = np.array(J0, dtype=float)
+        self.n_updates = 0
+        self.n_skipped = 0
+
+
+class RLSJacobian(JacobianEstimator):
+    """Exponentially weighted RLS with forgetting factor ``rho`` and a bounded covariance.
+
+    Args:
+        J0: initial estimate, (m, n).
+        rho: forgetting factor, ``0 < rho <= 1``.
+        p0: initial covariance ``P = p0 * I`` [1/rad^2].
+        trace_max: ``trace(P)`` is scaled down to this bound after each update; without it,
+            ``P`` grows as ``rho^-k`` in directions the arm does not excite (wind-up).
+        min_step: updates with ``|dtheta| < min_step`` [rad] are skipped.
+    """
+
+    def __init__(self, J0: np.ndarray, rho: float = 0.97, p0: float = 1e3, trace_max: float = 1e5, min_step: float = 1e-5):
+        super().__init__(J0, min_step)
+        if not 0.0 < rho <= 1.0:
+            raise ConfigError(f"forgetting factor rho must be in (0, 1], got {rho}")
+        if not p0 > 0 or not trace_max > 0:
+            raise ConfigError("p0 and trace_max must be positive")
+        self.rho = float(rho)
+        self.p0 = float(p0)
+        self.trace_max = float(trace_max)
+        self.P = np.eye(self.J.shape[1]) * self.p0  # (n, n)
+
+    def _update(self, dtheta, dx):
+        P = self.P
+        Pd = P @ dtheta  # (n,)
+        s = self.rho + dtheta @ Pd
+        if not s > 0:
+            return None
+        J_new = self.J + np.outer(dx - self.J @ dtheta, Pd) / s
+        P_new = (P - np.outer(Pd, Pd) / s) / self.rho
+        P_new = 0.5 * (P_new + P_new.T)
+        tr = np.trace(P_new)
+        if not np.isfinite(tr) or tr <= 0:
+            return None
+        if tr > self.trace_max:
+            P_new *= self.trace_max / tr
+        self.P = P_new
+        return J_new
+
+    def reset(self, J0: np.ndarray) -> None:
+        super().reset(J0)
+        self.P = np.eye(self.J.shape[1]) * self.p0
+
+
+class BroydenJacobian(JacobianEstimator):
+    """Rank-one Broyden update with step ``alpha`` (``0 < alpha <= 1``)."""
+
+    def __init__(self, J0: np.ndarray, alpha: float = 0.3, min_step: float = 1e-5):
+        super().__init__(J0, min_step)
+        if not 0.0 < alpha <= 1.0:
+            raise ConfigError(f"Broyden step alpha must be in (0, 1], got {alpha}")
+        self.alpha = float(alpha)
+
+    def _update(self, dtheta, dx):
+        return self.J + self.alpha * np.outer(dx - self.J @ dtheta, dtheta) / (dtheta @ dtheta)
+
+
+def make_estimator(kind: str, J0: np.ndarray, rho: float = 0.97, **kwargs) -> JacobianEstimator:
+    """Build an estimator by name: ``"rls"`` or ``"broyden"``."""
+    if kind == "rls":
+        return RLSJacobian(J0, rho=rho, **kwargs)
+    if kind == "broyden":
+        return BroydenJacobian(J0, **kwargs)
+    raise ConfigError(f"unknown Jacobian estimator {kind!r}; choose 'rls' or 'broyden'")
+
+
+def exploration_moves(n: int, step: float) -> np.ndarray:
+    """Joint displacements for the initial exploration: ``+step`` then ``-step`` on each joint.
+
+    Returns an array (2n, n); applying the rows in order returns the arm to where it began.
+    """
+    if not step > 0:
+        raise ConfigError(f"exploration step must be positive, got {step}")
+    moves = np.zeros((2 * n, n))
+    for j in range(n):
+        moves[2 * j, j] = step
+        moves[2 * j + 1, j] = -step
+    return moves
+
+
+def jacobian_from_exploration(dthetas: np.ndarray, dxs: np.ndarray, rcond: float = 1e-9) -> np.ndarray:
+    """Least-squares Jacobian from exploratory moves: ``J = argmin sum |dx_i - J dtheta_i|^2``.
+
+    Args:
+        dthetas: joint displacements, (k, n), spanning R^n.
+        dxs: observed feature changes, (k, m).
+
+    Returns:
+        J, (m, n).
+    """
+    dthetas = np.asarray(dthetas, dtype=float)
+    dxs = np.asarray(dxs, dtype=float)
+    if dthetas.ndim != 2 or dxs.ndim != 2 or len(dthetas) != len(dxs):
+        raise ValueError("dthetas (k, n) and dxs (k, m) must have the same number of rows")
+    if not _finite(dthetas, dxs):
+        raise ValueError("exploration produced non-finite values")
+    if np.linalg.matrix_rank(dthetas, tol=rcond * max(1.0, np.abs(dthetas).max())) < dthetas.shape[1]:
+        raise ValueError("exploration moves do not span every joint direction")
+    X, *_ = np.linalg.lstsq(dthetas, dxs, rcond=None)  # (n, m)
+    return X.T

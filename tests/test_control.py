@@ -1,0 +1,125 @@
+"""The control law (eq. 29), its guards, and closed-loop behaviour on a linear toy plant."""
+
+import numpy as np
+import pytest
+
+from avs_viz.config import ControllerConfig
+from avs_viz.control import TargetMotionFilter, damped_pinv, servo_command
+from avs_viz.errors import ConfigError
+from avs_viz.jacobian import RLSJacobian
+
+
+def test_damped_pinv_is_the_pseudo_inverse_without_damping_and_shrinks_with_it():
+    rng = np.random.default_rng(0)
+    J = rng.normal(0, 300, (4, 7))
+    np.testing.assert_allclose(damped_pinv(J, 0.0), np.linalg.pinv(J), rtol=1e-8, atol=1e-12)
+    Jd = damped_pinv(J, 0.1)
+    assert np.linalg.norm(Jd, 2) < np.linalg.norm(np.linalg.pinv(J), 2)
+    # a rank-deficient J stays finite with damping
+    J[3] = J[2]
+    assert np.isfinite(damped_pinv(J, 0.01)).all()
+
+
+def test_zero_error_and_no_target_motion_give_zero_command():
+    rng = np.random.default_rng(1)
+    c = ControllerConfig(latency_ticks=1)
+    J = rng.normal(0, 300, (4, 7))
+    x_od = np.array([320.0, 240.0, 320.0, 240.0])
+    theta = rng.normal(size=7)
+    u, _ = servo_command(c, J, x_od, x_od.copy(), theta, np.zeros(4), [np.zeros(7)], theta.copy())
+    np.testing.assert_allclose(u, 0.0, atol=1e-12)
+    u, _ = servo_command(c.__class__(mode="conventional"), J, x_od, x_od.copy(), theta, None, [np.zeros(7)], theta)
+    np.testing.assert_allclose(u, 0.0, atol=1e-12)
+
+
+def test_command_reduces_the_error_at_the_gain_and_cancels_target_motion():
+    """With the true J (full row rank), J u = K e - v exactly (no damping, no latency)."""
+    rng = np.random.default_rng(2)
+    c = ControllerConfig(latency_ticks=0, damping=0.0, null_gain=0.0, gain=5.0)
+    J = rng.normal(0, 300, (4, 7))
+    x_od, x_o = np.array([320.0, 240, 320, 240]), np.array([300.0, 250, 310, 250])
+    v = np.array([50.0, -10, 50, -10])
+    u, _ = servo_command(c, J, x_od, x_o, np.zeros(7), v, [], None)
+    np.testing.assert_allclose(J @ u, 5.0 * (x_od - x_o) - v, rtol=1e-9)
+
+
+def test_latency_prediction_accounts_for_pending_commands():
+    """A pending command that will already remove the error leaves nothing to command."""
+    rng = np.random.default_rng(3)
+    c = ControllerConfig(latency_ticks=1, damping=0.0, null_gain=0.0, gain=5.0)
+    J = rng.normal(0, 300, (4, 7))
+    x_od = np.array([320.0, 240, 320, 240])
+    e = np.array([3.0, -1.0, 2.0, -1.0])
+    u_pending = np.linalg.pinv(J) @ (e / c.dt)  # moves the feature by e over one tick
+    u, _ = servo_command(c, J, x_od, x_od - e, np.zeros(7), None, [u_pending], None)
+    np.testing.assert_allclose(u, 0.0, atol=1e-9)
+
+
+def test_target_motion_filter_recovers_constant_velocity_from_noisy_increments():
+    rng = np.random.default_rng(4)
+    dt = 1 / 30
+    f = TargetMotionFilter(4, dt, meas_noise_px=0.5, accel_px_s2=300.0, gate=4.0)
+    v = np.array([100.0, -20.0, 100.0, -20.0])
+    pos = np.zeros(4)
+    noise_prev = np.zeros(4)
+    for _ in range(150):
+        noise = rng.normal(0, 0.3, 4)
+        f.update(v * dt + noise - noise_prev)  # increments of a noisy position measurement
+        noise_prev = noise
+        pos += v * dt
+    assert np.abs(f.velocity - v).max() < 8.0  # px/s, against 0.3 px noise per tick (9 px/s raw)
+    # a reversal is followed within a few ticks
+    for k in range(8):
+        f.update(-v * dt)
+    assert np.abs(f.velocity + v).max() < 0.25 * np.abs(v).max()
+
+
+def _toy_run(mode: str, rng, ticks=600, latency=1):
+    """x(k+1) = x(k) + J_true u T + v T: a linear plant with a constant-velocity target."""
+    c = ControllerConfig(mode=mode, latency_ticks=latency, gain=8.0)
+    J_true = rng.normal(0, 300, (4, 7))
+    est = RLSJacobian(J_true + rng.normal(0, 20, J_true.shape), rho=c.rho, p0=c.p0, trace_max=c.trace_max)
+    filt = TargetMotionFilter(4, c.dt, c.ff_meas_noise_px, c.ff_accel_px_s2, c.ff_maneuver_gate)
+    x_od = np.array([320.0, 240, 320, 240])
+    v_t = np.array([120.0, 30.0, 120.0, 30.0])  # px/s
+    x, theta = x_od.copy(), np.zeros(7)
+    pending = [np.zeros(7)] * latency
+    prev = None
+    errs = []
+    for k in range(ticks):
+        x_meas = x + rng.normal(0, 0.1, 4)
+        if prev is not None:
+            dth = theta - prev[1]
+            if mode == "extended":
+                dx_self = J_true @ dth + rng.normal(0, 0.1, 4)
+                est.update(dth, dx_self)
+                filt.update(x_meas - prev[0] - dx_self)
+            else:
+                est.update(dth, x_meas - prev[0])
+        u, _ = servo_command(c, est.J, x_od, x_meas, theta, filt.velocity if mode == "extended" else None,
+                             pending, np.zeros(7))
+        prev = (x_meas, theta.copy())
+        pending = pending[1:] + [u] if latency else []
+        u_apply = pending[0] if latency else u
+        theta = theta + u_apply * c.dt
+        x = x + J_true @ (u_apply * c.dt) + v_t * c.dt
+        errs.append(np.linalg.norm(x[:2] - x_od[:2]))
+    return np.array(errs)
+
+
+def test_extended_mode_steady_error_is_far_below_conventional_on_a_toy_plant():
+    ext = _toy_run("extended", np.random.default_rng(5))
+    conv = _toy_run("conventional", np.random.default_rng(5))
+    ext_ss, conv_ss = ext[-200:].mean(), conv[-200:].mean()
+    assert np.isfinite(conv_ss) and np.isfinite(ext_ss)
+    # conventional: feedback only, so it lags a constant-velocity target by about |v| / K
+    assert conv_ss > 5.0
+    assert ext_ss < 0.2 * conv_ss
+    assert ext_ss < 1.0
+
+
+def test_controller_config_rejects_bad_values():
+    for bad in (dict(mode="fast"), dict(model="cubic"), dict(rho=0.0), dict(rho=1.2), dict(gain=-1.0),
+                dict(latency_ticks=-1), dict(latency_ticks=1.5), dict(gain=float("nan")), dict(u_max=0)):
+        with pytest.raises(ConfigError):
+            ControllerConfig(**bad)

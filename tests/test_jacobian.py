@@ -1,0 +1,108 @@
+"""Online Jacobian estimators against known linear maps."""
+
+import numpy as np
+import pytest
+
+from avs_viz.errors import ConfigError
+from avs_viz.jacobian import (BroydenJacobian, RLSJacobian, exploration_moves, jacobian_from_exploration,
+                              make_estimator)
+
+
+def _true_J(rng, m=4, n=7):
+    return rng.normal(0, 300, (m, n))
+
+
+def test_rls_update_matches_the_recursive_least_squares_formula():
+    """After one update the secant residual shrinks by exactly rho / (rho + dtheta^T P dtheta)."""
+    rng = np.random.default_rng(0)
+    J0 = rng.normal(size=(4, 7))
+    est = RLSJacobian(J0, rho=0.9, p0=2.0, trace_max=1e9)
+    P = est.P.copy()
+    dth = rng.normal(0, 0.01, 7)
+    dx = rng.normal(0, 3, 4)
+    s = 0.9 + dth @ P @ dth
+    assert est.update(dth, dx)
+    np.testing.assert_allclose(est.J @ dth - dx, (J0 @ dth - dx) * 0.9 / s, rtol=1e-10, atol=1e-12)
+    P_expected = (P - np.outer(P @ dth, P @ dth) / s) / 0.9
+    np.testing.assert_allclose(est.P, P_expected, rtol=1e-10, atol=1e-14)
+
+
+def test_rls_secant_condition_holds_for_a_large_covariance():
+    rng = np.random.default_rng(1)
+    est = RLSJacobian(np.zeros((4, 7)), rho=1.0, p0=1e8, trace_max=1e12)
+    dth = rng.normal(0, 0.01, 7)
+    dx = rng.normal(0, 3, 4)
+    est.update(dth, dx)
+    np.testing.assert_allclose(est.J @ dth, dx, rtol=1e-4)
+
+
+@pytest.mark.parametrize("kind", ["rls", "broyden"])
+def test_estimators_converge_to_a_true_linear_jacobian(kind):
+    rng = np.random.default_rng(2)
+    J_true = _true_J(rng)
+    est = make_estimator(kind, J_true + rng.normal(0, 100, J_true.shape), rho=0.95)
+    err0 = np.linalg.norm(est.J - J_true)
+    for _ in range(400):
+        dth = rng.normal(0, 0.01, 7)
+        est.update(dth, J_true @ dth)
+    assert np.linalg.norm(est.J - J_true) / np.linalg.norm(J_true) < 1e-3
+    assert np.linalg.norm(est.J - J_true) < 1e-3 * err0
+
+
+def test_broyden_with_unit_step_satisfies_the_secant_condition_exactly():
+    rng = np.random.default_rng(3)
+    est = BroydenJacobian(rng.normal(size=(4, 6)), alpha=1.0)
+    dth, dx = rng.normal(0, 0.01, 6), rng.normal(0, 2, 4)
+    est.update(dth, dx)
+    np.testing.assert_allclose(est.J @ dth, dx, rtol=1e-12)
+
+
+def test_guards_skip_non_finite_tiny_and_frozen_updates():
+    rng = np.random.default_rng(4)
+    est = RLSJacobian(rng.normal(size=(4, 7)))
+    J, P = est.J.copy(), est.P.copy()
+    assert not est.update(np.full(7, np.nan), np.ones(4))
+    assert not est.update(np.ones(7) * 0.01, np.array([np.inf, 0, 0, 0]))
+    assert not est.update(np.full(7, 1e-9), np.ones(4))
+    est.frozen = True
+    assert not est.update(np.ones(7) * 0.01, np.ones(4))
+    np.testing.assert_array_equal(est.J, J)
+    np.testing.assert_array_equal(est.P, P)
+    assert est.n_skipped == 4 and est.n_updates == 0
+    with pytest.raises(ValueError):
+        est.update(np.ones(6), np.ones(4))
+
+
+def test_covariance_stays_bounded_under_excitation_in_one_direction():
+    """Forgetting winds P up in unexcited directions; trace(P) must stay at its bound."""
+    rng = np.random.default_rng(5)
+    est = RLSJacobian(rng.normal(size=(4, 7)), rho=0.9, p0=1.0, trace_max=50.0)
+    d = np.zeros(7)
+    d[0] = 0.01
+    for _ in range(2000):
+        est.update(d, rng.normal(size=4))
+        assert np.trace(est.P) <= 50.0 * (1 + 1e-9)
+        assert np.isfinite(est.P).all()
+    assert np.linalg.eigvalsh(est.P).min() > 0
+
+
+def test_exploration_recovers_the_jacobian_exactly():
+    rng = np.random.default_rng(6)
+    J_true = _true_J(rng)
+    moves = exploration_moves(7, 0.01)
+    np.testing.assert_allclose(moves.sum(axis=0), 0.0)  # returns to the start
+    dxs = moves @ J_true.T
+    np.testing.assert_allclose(jacobian_from_exploration(moves, dxs), J_true, rtol=1e-10)
+    with pytest.raises(ValueError):
+        jacobian_from_exploration(moves[:4], dxs[:4])  # does not span R^7
+
+
+def test_bad_settings_are_rejected():
+    with pytest.raises(ConfigError):
+        RLSJacobian(np.zeros((4, 7)), rho=1.5)
+    with pytest.raises(ConfigError):
+        BroydenJacobian(np.zeros((4, 7)), alpha=0.0)
+    with pytest.raises(ConfigError):
+        make_estimator("kalman", np.zeros((4, 7)))
+    with pytest.raises(ConfigError):
+        RLSJacobian(np.full((4, 7), np.nan))
