@@ -1,0 +1,149 @@
+"""Command line: the live demo (default), ``--headless`` runs and the ``--sweep`` of Table 1.
+
+Bad values exit with status 2 and a one-line message, never a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+
+from .config import ARMS, ESTIMATORS, MODELS, MODES, PATHS, VISIONS, ControllerConfig, RunConfig, WorldConfig
+from .errors import AVSError
+
+_W = WorldConfig()
+_C = ControllerConfig()
+
+
+def _number(kind):
+    def parse(text: str):
+        try:
+            v = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a {'whole ' if kind is int else ''}number") from None
+        if isinstance(v, float) and not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+        return v
+    return parse
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="app.py",
+        description="Adaptive binocular visual servoing of an unknown moving target: live browser demo (default), "
+                    "headless runs (--headless) and the paper's Table 1 (--sweep).",
+    )
+    what = p.add_mutually_exclusive_group()
+    what.add_argument("--headless", action="store_true", help="run one simulation without a browser and print a summary")
+    what.add_argument("--sweep", action="store_true", help="reproduce Table 1: six speeds x seeds x three controllers")
+
+    s = p.add_argument_group("scenario (headless, sweep and the demo's initial state)")
+    s.add_argument("--mode", choices=MODES, default=_C.mode, help="conventional AVS or extended AVS (default %(default)s)")
+    s.add_argument("--speed", type=_number(float), default=_W.speed_mm_s, metavar="MM_PER_S", help="target speed [mm/s] (default %(default)s)")
+    s.add_argument("--duration", type=_number(float), default=20.0, metavar="S", help="tracking time [s] (default %(default)s)")
+    s.add_argument("--seed", type=_number(int), default=0, metavar="N", help="seed of every random choice (default %(default)s)")
+    s.add_argument("--model", choices=MODELS, default=_C.model, help="VSTIF transition model (default %(default)s)")
+    s.add_argument("--landmarks", type=_number(int), default=_W.landmarks, metavar="N", help="stationary landmarks (default %(default)s)")
+    s.add_argument("--vision", choices=VISIONS, default=_W.vision, help="rendered images + template tracking, or projection + noise (default %(default)s)")
+    s.add_argument("--noise", type=_number(float), default=None, metavar="PX",
+                   help="Gaussian noise on every measured pixel coordinate [px] (default 0.3 geometric, 0 render)")
+    s.add_argument("--latency", type=_number(int), default=_C.latency_ticks, metavar="N", help="ticks from image to command (default %(default)s)")
+    s.add_argument("--path", choices=PATHS, default=_W.path, help="target path (default %(default)s)")
+    s.add_argument("--arm", choices=ARMS, default=_W.arm, help="robot arm (default %(default)s)")
+    s.add_argument("--gain", type=_number(float), default=_C.gain, metavar="K", help="feedback gain K [1/s] (default %(default)s)")
+    s.add_argument("--rho", type=_number(float), default=_C.rho, help="RLS forgetting factor (default %(default)s)")
+    s.add_argument("--estimator", choices=ESTIMATORS, default=_C.estimator, help="Jacobian estimator (default %(default)s)")
+
+    o = p.add_argument_group("output")
+    o.add_argument("--json", type=Path, metavar="FILE", help="headless: write the run's summary as JSON")
+    o.add_argument("--out", type=Path, metavar="DIR", help="sweep: folder for table1.md, table1.json, table1.png")
+    o.add_argument("--seeds", type=_number(int), default=3, metavar="N", help="sweep: seeds per cell (default %(default)s)")
+    o.add_argument("--jobs", type=_number(int), default=0, metavar="N", help="sweep: worker processes (default: one per core)")
+
+    d = p.add_argument_group("demo")
+    d.add_argument("--host", default="127.0.0.1", help="address to bind (default %(default)s; 0.0.0.0 for all interfaces)")
+    d.add_argument("--port", type=_number(int), default=8080, help="port (default %(default)s)")
+    d.add_argument("--light", action="store_true", help="light scene (collision meshes, no shadows) for software WebGL")
+    d.add_argument("--compare", action="store_true", help="start with the second arm running the other mode")
+    return p
+
+
+def run_config_from_args(args: argparse.Namespace) -> RunConfig:
+    """Build (and validate) the run configuration; raises ConfigError on bad values."""
+    world = WorldConfig(arm=args.arm, speed_mm_s=args.speed, landmarks=args.landmarks, vision=args.vision,
+                        noise_px=args.noise, path=args.path)
+    ctrl = ControllerConfig(mode=args.mode, model=args.model, gain=args.gain, rho=args.rho,
+                            latency_ticks=args.latency, estimator=args.estimator)
+    return RunConfig(world=world, controller=ctrl, duration=args.duration, seed=args.seed)
+
+
+def _fail(msg: str) -> int:
+    print(f"app.py: error: {msg}", file=sys.stderr)
+    return 2
+
+
+def _progress_bar(label: str):
+    def show(i: int, n: int) -> None:
+        if not sys.stderr.isatty() and i not in (n,) and i % max(n // 10, 1):
+            return
+        w = 30
+        k = int(w * i / max(n, 1))
+        sys.stderr.write(f"\r{label} [{'#' * k}{'.' * (w - k)}] {i}/{n}")
+        if i == n:
+            sys.stderr.write("\n")
+        sys.stderr.flush()
+    return show
+
+
+def format_summary(r) -> str:
+    lines = [
+        f"{r.mode} AVS, {r.model} model, {r.landmarks} landmarks, {r.vision} vision, {r.path} path at {r.speed_mm_s:g} mm/s, "
+        f"latency {r.latency}, seed {r.seed}",
+        f"  mean error {r.mean_error_px:.2f} px, max {r.max_error_px:.2f} px (left image, after settling)"
+        + ("  TARGET LOST" if r.lost else ""),
+        f"  VSTIF error {r.vstif_error_px:.3f} px, Jacobian rel. error {r.jacobian_rel_error:.3f}, "
+        f"tracker error {r.tracker_error_px:.3f} px",
+        f"  {r.steps} steps in {r.wall_s:.2f} s wall ({r.realtime_factor:.1f}x real time)",
+    ]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        run = run_config_from_args(args)
+        if args.port is not None and not 0 <= args.port <= 65535:
+            return _fail(f"port must be in 0..65535, got {args.port}")
+        if args.sweep:
+            if args.out is None:
+                return _fail("--sweep needs --out DIR")
+            if not 1 <= args.seeds <= 100:
+                return _fail(f"--seeds must be from 1 to 100, got {args.seeds}")
+            if args.jobs < 0:
+                return _fail(f"--jobs must be >= 0, got {args.jobs}")
+            from .sweep import run_sweep
+
+            run_sweep(run, args.out, seeds=args.seeds, jobs=args.jobs or None, progress=_progress_bar("sweep"))
+            return 0
+        if args.headless:
+            if args.json is not None and args.json.parent and not args.json.parent.exists():
+                return _fail(f"folder of --json does not exist: {args.json.parent}")
+            from .sim import Simulation
+
+            sim = Simulation(run)
+            result = sim.run(progress=_progress_bar("run") if sys.stderr.isatty() else None)
+            print(format_summary(result))
+            if args.json is not None:
+                args.json.write_text(json.dumps(result.to_json(), indent=2) + "\n")
+            return 0
+        from .viz import serve
+
+        return serve(run, host=args.host, port=args.port, light=args.light, compare=args.compare)
+    except AVSError as e:
+        return _fail(str(e))
+    except KeyboardInterrupt:
+        return 130

@@ -1,0 +1,360 @@
+"""One simulated run: world, vision, controller, latency and metrics, tick by tick.
+
+The loop per tick ``k`` (period ``T``):
+
+1. vision measures the world (render + template tracking, or projection + noise);
+2. the controller turns the :class:`~avs_viz.control.Observation` into a command;
+3. the command joins a latency pipeline of ``N`` ticks; the one leaving it moves the arm;
+4. the metrics compare against the truth (never fed back).
+
+Before tracking starts the controller explores with small joint moves while the target
+stands still (its initial Jacobian); the target's clock starts when tracking does, and the
+metrics skip ``settle_s`` after that.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from .config import RunConfig
+from .errors import ConfigError
+from .control import AVSController, Observation
+from .world import World
+
+
+# ---------------------------------------------------------------------------- vision
+@dataclass
+class Measurement:
+    target_left: np.ndarray
+    target_right: np.ndarray
+    target_ok: bool
+    landmarks_left: np.ndarray
+    landmarks_right: np.ndarray
+    landmarks_ok: np.ndarray
+
+
+class GeometricVision:
+    """An ideal tracker: true projection plus Gaussian pixel noise; lost outside the image."""
+
+    kind = "geometric"
+
+    def __init__(self, world: World, noise_px: float, rng: np.random.Generator):
+        self.world, self.noise_px, self.rng = world, float(noise_px), rng
+        self.images: tuple[np.ndarray, np.ndarray] | None = None
+
+    def _noisy(self, uv: np.ndarray) -> np.ndarray:
+        if self.noise_px <= 0:
+            return uv.copy()
+        return uv + self.rng.normal(0.0, self.noise_px, uv.shape)
+
+    def calibration_points(self) -> tuple[np.ndarray, np.ndarray]:
+        """Marks seen by both cameras at the start pose: landmarks and calibration marks."""
+        p = self.world.project()
+        ok_l = np.concatenate([p.landmarks_visible, p.calibration_visible])
+        left = np.vstack([p.landmarks_left, p.calibration_left])[ok_l]
+        right = np.vstack([p.landmarks_right, p.calibration_right])[ok_l]
+        return self._noisy(left), self._noisy(right)
+
+    def measure(self) -> Measurement:
+        p = self.world.project()
+        return Measurement(self._noisy(p.target_left), self._noisy(p.target_right), p.target_visible,
+                           self._noisy(p.landmarks_left), self._noisy(p.landmarks_right), p.landmarks_visible.copy())
+
+
+class RenderVision:
+    """Rendered images and template tracking, as the paper's tracking module did.
+
+    The trackers start at the operator's selection (the paper: "all reference markers and
+    the target are prespecified by the programmer"): here the marks' positions in the
+    first frame. From then on they see only images.
+    """
+
+    kind = "render"
+
+    def __init__(self, world: World, noise_px: float, rng: np.random.Generator, seed: int):
+        from .render import SceneRenderer
+        from .tracker import TemplateTracker
+
+        self.world, self.noise_px, self.rng = world, float(noise_px), rng
+        self.renderer = SceneRenderer(world.camera, world.background_plane(), seed=seed,
+                                      image_noise_gray=world.config.image_noise_gray)
+        self._landmark_markers = world.static_markers()
+        self.images = self.render()
+        gl, gr = (TemplateTracker.to_gray(im) for im in self.images)
+        p = world.project()
+        self.track_left = TemplateTracker()
+        self.track_right = TemplateTracker()
+        self.track_left.init(gl, np.vstack([p.target_left[None], p.landmarks_left]))
+        self.track_right.init(gr, np.vstack([p.target_right[None], p.landmarks_right]))
+        self._calib_sel = (p.calibration_left[p.calibration_visible], p.calibration_right[p.calibration_visible],
+                           p.landmarks_visible)
+        self._last = None
+        self._vel = None
+
+    def render(self) -> tuple[np.ndarray, np.ndarray]:
+        markers = list(self._landmark_markers) + [self.world.target_marker()]
+        T_l, T_r = self.world.camera_poses()
+        return (self.renderer.render(T_l, markers, self.rng), self.renderer.render(T_r, markers, self.rng))
+
+    def calibration_points(self) -> tuple[np.ndarray, np.ndarray]:
+        """Track the marks in a fresh frame of the start pose (used once, for rectification)."""
+        from .tracker import TemplateTracker
+
+        cal_l, cal_r, lm_vis = self._calib_sel
+        gl, gr = (TemplateTracker.to_gray(im) for im in self.images)
+        tl, tr = TemplateTracker(), TemplateTracker()
+        tl.init(gl, cal_l)
+        tr.init(gr, cal_r)
+        imgs = self.render()
+        gl2, gr2 = (TemplateTracker.to_gray(im) for im in imgs)
+        rl, rr = tl.track(gl2), tr.track(gr2)
+        ll, lr = self.track_left.track(gl2), self.track_right.track(gr2)
+        ok_c = rl.ok & rr.ok
+        ok_l = (ll.ok & lr.ok)[1:] & lm_vis
+        left = np.vstack([ll.uv[1:][ok_l], rl.uv[ok_c]])
+        right = np.vstack([lr.uv[1:][ok_l], rr.uv[ok_c]])
+        return self._noisy(left), self._noisy(right)
+
+    def _noisy(self, uv):
+        if self.noise_px <= 0:
+            return uv
+        return uv + self.rng.normal(0.0, self.noise_px, uv.shape)
+
+    def measure(self) -> Measurement:
+        self.images = self.render()
+        gl, gr = (self.track_left.to_gray(im) for im in self.images)
+        pred_l = pred_r = None
+        if self._last is not None and self._vel is not None:
+            pred_l = self._last[0] + self._vel[0]
+            pred_r = self._last[1] + self._vel[1]
+        rl = self.track_left.track(gl, pred_l)
+        rr = self.track_right.track(gr, pred_r)
+        if self._last is not None:
+            self._vel = (rl.uv - self._last[0], rr.uv - self._last[1])
+        self._last = (rl.uv.copy(), rr.uv.copy())
+        uv_l, uv_r = self._noisy(rl.uv), self._noisy(rr.uv)
+        return Measurement(uv_l[0].copy(), uv_r[0].copy(), bool(rl.ok[0] and rr.ok[0]),
+                           uv_l[1:].copy(), uv_r[1:].copy(), (rl.ok[1:] & rr.ok[1:]).copy())
+
+
+# ---------------------------------------------------------------------------- run
+@dataclass
+class TickRecord:
+    """What happened in one tick (truth and estimate side by side, for plots)."""
+
+    t: float
+    phase: str
+    error_px: float  # |x_o - x_od| left image, true projection
+    x_true: np.ndarray  # (4,)
+    x_meas: np.ndarray  # (4,)
+    x_prime: np.ndarray | None  # predicted VSTIF (4,)
+    x_prime_true: np.ndarray  # true VSTIF (4,)
+    vstif_error_px: float
+    jacobian_rel_error: float
+    target_ok: bool
+    u: np.ndarray
+    tick_s: float
+
+
+@dataclass
+class RunResult:
+    """Summary of a run; ``to_json()`` gives the documented keys."""
+
+    mode: str
+    speed_mm_s: float
+    model: str
+    vision: str
+    path: str
+    landmarks: int
+    latency: int
+    noise_px: float
+    seed: int
+    duration_s: float
+    mean_error_px: float
+    max_error_px: float
+    lost: bool
+    lost_ticks: int
+    steps: int
+    vstif_error_px: float
+    jacobian_rel_error: float
+    tracker_error_px: float
+    calibration_residual_px: float
+    exploration_ticks: int
+    wall_s: float
+    realtime_factor: float
+    error_series: list = field(default_factory=list, repr=False)
+
+    def to_json(self, series: bool = False) -> dict:
+        d = asdict(self)
+        if not series:
+            d.pop("error_series")
+        return d
+
+
+def _nanmean(values) -> float:
+    a = np.asarray(values, dtype=float)
+    a = a[np.isfinite(a)]
+    return float(a.mean()) if a.size else float("nan")
+
+
+class Simulation:
+    """World + vision + controller + latency pipeline for one run.
+
+    Args:
+        run: the run's configuration.
+        jacobian_every: compute the true Jacobian (for the metric) every this many ticks.
+    """
+
+    def __init__(self, run: RunConfig, jacobian_every: int = 3):
+        self.run_config = run
+        seeds = np.random.SeedSequence(run.seed).spawn(3)
+        self.world = World(run.world, np.random.default_rng(seeds[0]), dt=run.controller.dt)
+        noise = run.world.pixel_noise
+        if run.world.vision == "render":
+            self.vision = RenderVision(self.world, noise, np.random.default_rng(seeds[1]), seed=run.seed)
+        else:
+            self.vision = GeometricVision(self.world, noise, np.random.default_rng(seeds[1]))
+        self.controller = AVSController(run.controller, self.world.joint_limits(), (run.world.width, run.world.height))
+        pl, pr = self.vision.calibration_points()
+        rect = self.controller.calibrate(pl, pr)
+        self.calibration_residual_px = float(rect.calibration_residual_px)
+        self._pipeline: deque[np.ndarray] = deque(np.zeros(self.world.n_joints) for _ in range(run.controller.latency_ticks))
+        self.jacobian_every = jacobian_every
+        self.tick_count = 0
+        self.exploration_ticks = 0
+        self._prev_target = self.world.target_position()
+        self.records: list[TickRecord] = []
+        self.keep_records = True
+
+    @property
+    def dt(self) -> float:
+        return self.run_config.controller.dt
+
+    @property
+    def tracking(self) -> bool:
+        return self.controller.phase == "track"
+
+    @property
+    def t_track(self) -> float:
+        """Time since tracking (and the target's motion) began [s]."""
+        return self.world.t - self.exploration_ticks * self.dt
+
+    def observe(self) -> Observation:
+        m = self.vision.measure()
+        return Observation(t=self.world.t, theta=self.world.q.copy(), target_left=m.target_left,
+                           target_right=m.target_right, target_ok=m.target_ok, landmarks_left=m.landmarks_left,
+                           landmarks_right=m.landmarks_right, landmarks_ok=m.landmarks_ok)
+
+    #: Settings that :meth:`apply` changes on a running simulation.
+    LIVE_SETTINGS = ("speed_mm_s", "noise_px", "path", "mode", "model", "gain", "rho", "latency_ticks")
+
+    def apply(self, **changes) -> RunConfig:
+        """Change settings between ticks (the demo's sliders); validated before anything changes.
+
+        World settings: ``speed_mm_s``, ``noise_px``, ``path`` (the target restarts at the
+        start of the new path). Controller settings: ``mode``, ``model``, ``gain``, ``rho``,
+        ``latency_ticks``. Raises ``ConfigError`` (and changes nothing) on a bad value.
+        """
+        unknown = set(changes) - set(self.LIVE_SETTINGS)
+        if unknown:
+            raise ConfigError(f"cannot change {', '.join(sorted(unknown))} on a running simulation")
+        new = self.run_config.with_(**changes)  # validates the whole configuration
+        w = self.world
+        if new.world.path != self.run_config.world.path:
+            w.set_path(new.world.path, np.random.default_rng(self.run_config.seed))
+        w.config = new.world
+        self.vision.noise_px = new.world.pixel_noise
+        ctrl = {k: v for k, v in changes.items() if k in ("mode", "model", "gain", "rho", "latency_ticks")}
+        if ctrl:
+            self.controller.set_params(**ctrl)
+        ticks = new.controller.latency_ticks
+        while len(self._pipeline) < ticks:
+            self._pipeline.appendleft(np.zeros(self.world.n_joints))
+        while len(self._pipeline) > ticks:
+            self._pipeline.popleft()
+        self.run_config = new
+        return new
+
+    def tick(self) -> TickRecord:
+        t0 = time.perf_counter()
+        w = self.world
+        obs = self.observe()
+        was_tracking = self.tracking
+        u = self.controller.step(obs)
+        x_true = w.true_feature()
+        x_prime_true = w.true_feature(target=self._prev_target)
+        st = self.controller.status
+        vstif_err = float("nan")
+        if st.x_prime is not None and was_tracking:
+            vstif_err = float(np.linalg.norm(st.x_prime[:2] - x_prime_true[:2]))
+        j_err = float("nan")
+        if was_tracking and self.tick_count % self.jacobian_every == 0 and self.controller.J is not None:
+            J_true = w.true_jacobian()
+            j_err = float(np.linalg.norm(self.controller.J - J_true) / np.linalg.norm(J_true))
+        x_od = self.controller.x_od
+        err = float(np.linalg.norm(x_true[:2] - x_od[:2]))
+        phase = "track" if was_tracking else "explore"
+        # the latency pipeline: the command leaving it moves the arm
+        self._pipeline.append(u)
+        u_apply = self._pipeline.popleft()
+        self._prev_target = w.target_position()
+        w.step(u_apply)
+        if not was_tracking and self.tracking:
+            # exploration finished: the target starts moving now
+            self.exploration_ticks = self.tick_count + 1
+            w.target_moving = True
+        self.tick_count += 1
+        rec = TickRecord(obs.t, phase, err, x_true, obs.x_o, None if st.x_prime is None else st.x_prime.copy(),
+                         x_prime_true, vstif_err, j_err, obs.target_ok, u.copy(), time.perf_counter() - t0)
+        if self.keep_records:
+            self.records.append(rec)
+        return rec
+
+    def run(self, progress=None, max_explore_ticks: int = 600) -> RunResult:
+        """Explore, then track for the configured duration; returns the summary."""
+        t0 = time.perf_counter()
+        while not self.tracking:
+            self.tick()
+            if self.tick_count > max_explore_ticks:
+                raise RuntimeError("the controller did not finish exploring (target not tracked at the start?)")
+        n_track = int(round(self.run_config.duration / self.dt))
+        for i in range(n_track):
+            self.tick()
+            if progress is not None:
+                progress(i + 1, n_track)
+        return self.summary(time.perf_counter() - t0)
+
+    def summary(self, wall_s: float) -> RunResult:
+        rc = self.run_config
+        recs = [r for r in self.records if r.phase == "track"]
+        t_start = self.exploration_ticks * self.dt
+        settled = [r for r in recs if r.t - t_start >= rc.settle_s - 1e-9]
+        errs = np.array([r.error_px for r in settled])
+        lost_ticks = sum(1 for r in recs if not r.target_ok)
+        tracker_err = _nanmean([np.linalg.norm(r.x_meas[:2] - r.x_true[:2]) for r in recs if r.target_ok])
+        sim_s = len(self.records) * self.dt
+        return RunResult(
+            mode=rc.controller.mode, speed_mm_s=float(rc.world.speed_mm_s), model=rc.controller.model,
+            vision=rc.world.vision, path=rc.world.path, landmarks=rc.world.landmarks,
+            latency=rc.controller.latency_ticks, noise_px=rc.world.pixel_noise, seed=rc.seed,
+            duration_s=float(rc.duration),
+            mean_error_px=float(errs.mean()) if errs.size else float("nan"),
+            max_error_px=float(errs.max()) if errs.size else float("nan"),
+            lost=lost_ticks > 0, lost_ticks=int(lost_ticks), steps=len(recs),
+            vstif_error_px=_nanmean([r.vstif_error_px for r in settled]),
+            jacobian_rel_error=_nanmean([r.jacobian_rel_error for r in settled]),
+            tracker_error_px=tracker_err,
+            calibration_residual_px=self.calibration_residual_px,
+            exploration_ticks=self.exploration_ticks,
+            wall_s=float(wall_s), realtime_factor=float(sim_s / wall_s) if wall_s > 0 else float("inf"),
+            error_series=[round(float(e), 3) for e in errs],
+        )
+
+
+def run_once(run: RunConfig, progress=None) -> RunResult:
+    """Build and run one simulation."""
+    return Simulation(run).run(progress=progress)

@@ -1,0 +1,254 @@
+"""The simulated world: the only code that holds the ground truth.
+
+An arm (Pinocchio) carries a toed-in stereo rig on its flange; stationary landmarks and
+calibration marks stand about 1.4 m in front; a target about 1.5 m away is moved along a
+path the controller does not know. The world integrates commanded joint velocities within
+the joint limits, projects or renders what the cameras see, and answers evaluation
+questions (true feature, true VSTIF, true image Jacobian) that are never fed back to the
+controller.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .camera import PinholeCamera, StereoRig, inv_T, make_T
+from .config import WorldConfig
+from .control import JointLimits
+from .robot import Arm
+
+
+# ---------------------------------------------------------------------------- paths
+class TargetPath:
+    """A closed curve traversed at constant speed (arc-length parametrised).
+
+    Args:
+        points: samples of the closed curve relative to its start, (S, 3) [m]; the first
+            sample is the start (offset zero).
+    """
+
+    def __init__(self, kind: str, points: np.ndarray):
+        self.kind = kind
+        pts = np.vstack([points, points[:1]])
+        seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        self._s = np.concatenate([[0.0], np.cumsum(seg)])
+        self._pts = pts
+        self.length = float(self._s[-1])
+
+    def offset(self, distance: float) -> np.ndarray:
+        """Offset from the start after travelling ``distance`` [m] along the path, (3,)."""
+        if self.length <= 0:
+            return np.zeros(3)
+        s = distance % self.length
+        i = int(np.searchsorted(self._s, s, side="right")) - 1
+        i = min(max(i, 0), len(self._s) - 2)
+        w = (s - self._s[i]) / max(self._s[i + 1] - self._s[i], 1e-15)
+        return (1 - w) * self._pts[i] + w * self._pts[i + 1]
+
+
+def make_path(kind: str, amplitude: float, lateral: np.ndarray, up: np.ndarray, forward: np.ndarray,
+              rng: np.random.Generator, samples: int = 4096) -> TargetPath:
+    """Target paths through the start point, in the plane facing the rig.
+
+    ``line``: back and forth along ``lateral`` over +-amplitude (the paper's experiment);
+    ``circle``: radius ``amplitude`` around the start, reached along a radius; ``eight``: a lemniscate of
+    Gerono, +-amplitude wide; ``random``: a smooth closed curve of random harmonics within
+    about +-amplitude laterally, +-0.7 amplitude vertically and +-0.1 m in depth.
+    """
+    A = amplitude
+    if kind == "line":
+        y = np.array([0.0, A, 0.0, -A])
+        pts = np.outer(y, lateral)
+        return TargetPath(kind, pts)
+    phi = np.linspace(0.0, 2 * np.pi, samples, endpoint=False)
+    if kind == "circle":
+        # out from the start along the lateral axis, once around, and back: a closed loop
+        leg = np.linspace(0.0, A, 64, endpoint=False)
+        a = np.concatenate([leg, A * np.cos(phi), A - leg])
+        b = np.concatenate([np.zeros_like(leg), A * np.sin(phi), np.zeros_like(leg)])
+        c = np.zeros_like(a)
+    elif kind == "eight":
+        a, b, c = A * np.sin(phi), 0.5 * A * np.sin(2 * phi), np.zeros_like(phi)
+    elif kind == "random":
+        comps = []
+        for scale in (A, 0.7 * A, 0.1):
+            f = np.zeros_like(phi)
+            for k in range(1, 5):
+                amp, ph = rng.normal() / k, rng.uniform(0, 2 * np.pi)
+                f += amp * (np.sin(k * phi + ph) - np.sin(ph))
+            comps.append(scale * f / max(np.abs(f).max(), 1e-9))
+        a, b, c = comps
+    else:
+        raise ValueError(f"unknown path {kind!r}")
+    if kind == "eight":
+        c = np.zeros_like(phi)
+    pts = np.outer(a, lateral) + np.outer(b, up) + np.outer(c, forward)
+    return TargetPath(kind, pts)
+
+
+# ---------------------------------------------------------------------------- world
+@dataclass(frozen=True)
+class Projection:
+    """Where everything projects at one instant (truth)."""
+
+    target_left: np.ndarray  # (2,)
+    target_right: np.ndarray  # (2,)
+    target_visible: bool
+    landmarks_left: np.ndarray  # (L, 2)
+    landmarks_right: np.ndarray  # (L, 2)
+    landmarks_visible: np.ndarray  # (L,)
+    calibration_left: np.ndarray  # (C, 2)
+    calibration_right: np.ndarray  # (C, 2)
+    calibration_visible: np.ndarray  # (C,)
+
+
+class World:
+    """Arm, rig, marks and target: the ground truth of one simulated run.
+
+    Args:
+        config: the world's settings.
+        rng: the world's random generator (scene layout, random path).
+        dt: simulation step [s].
+    """
+
+    def __init__(self, config: WorldConfig, rng: np.random.Generator, dt: float = 1.0 / 30.0):
+        self.config = config
+        self.dt = dt
+        self.arm = Arm(config.arm)
+        cam = PinholeCamera(f=config.focal_px, width=config.width, height=config.height)
+        self.rig = StereoRig(camera=cam, baseline=config.baseline, vergence_distance=config.vergence_m)
+        self.camera = cam
+
+        # start pose: the flange at the arm's start position, looking along world +x
+        spec = self.arm.spec
+        p_rig0 = np.array(spec.start_position, dtype=float)
+        forward = np.array([1.0, 0.0, 0.0])
+        q0 = self.arm.ik_look(p_rig0, forward, np.array(spec.q_seed))
+        T_world_flange0 = self.arm.fk(q0)
+        # rig axes (OpenCV): x right (world -y), y down (world -z), z forward (world +x)
+        R_world_rig0 = np.column_stack([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], forward])
+        self.T_world_rig0 = make_T(R_world_rig0, p_rig0)
+        self.T_flange_rig = inv_T(T_world_flange0) @ self.T_world_rig0
+        self.q0 = q0
+        self.q = q0.copy()
+        self.lateral = R_world_rig0[:, 0]  # world direction of image +x
+        self.up = -R_world_rig0[:, 1]
+        self.forward = forward
+
+        # target: starts on the rig axis at target_distance, path through that point
+        self.target_start = p_rig0 + config.target_distance * forward
+        self.path = make_path(config.path, config.amplitude_m, self.lateral, self.up, forward, rng)
+        self.landmarks = self._ring(rng, config.landmarks, config.landmark_distance, (0.48, 0.68), 0.3, 0.0)
+        self.calibration = self._ring(rng, config.calibration_marks, config.landmark_distance, (0.55, 0.8), 0.35,
+                                      np.pi / max(config.calibration_marks, 1))
+        self.t = 0.0
+        self.path_distance = 0.0
+        self.target_moving = False
+
+    def set_path(self, kind: str, rng: np.random.Generator) -> None:
+        """A new target path; the target restarts at its start point."""
+        self.path = make_path(kind, self.config.amplitude_m, self.lateral, self.up, self.forward, rng)
+        self.path_distance = 0.0
+
+    def _ring(self, rng, count, distance, radius, depth_spread, phase) -> np.ndarray:
+        """Marks on a ring around the target's path, facing the rig (not coplanar)."""
+        if count == 0:
+            return np.zeros((0, 3))
+        ang = phase + 2 * np.pi * (np.arange(count) + rng.uniform(-0.25, 0.25, count)) / count
+        r = rng.uniform(*radius, count)
+        depth = distance + rng.uniform(-depth_spread, depth_spread, count)
+        p0 = self.T_world_rig0[:3, 3]
+        return (p0 + np.outer(depth, self.forward) + np.outer(1.25 * r * np.cos(ang), self.lateral)
+                + np.outer(0.95 * r * np.sin(ang), self.up))
+
+    # ------------------------------------------------------------------ state
+    @property
+    def n_joints(self) -> int:
+        return self.arm.nq
+
+    def joint_limits(self) -> JointLimits:
+        """The arm's published joint limits, as a robot controller would be given them."""
+        return JointLimits(self.arm.lower.copy(), self.arm.upper.copy(), self.arm.velocity_limit.copy())
+
+    def T_world_rig(self, q: np.ndarray | None = None) -> np.ndarray:
+        return self.arm.fk(self.q if q is None else q) @ self.T_flange_rig
+
+    def target_position(self, distance: float | None = None) -> np.ndarray:
+        d = self.path_distance if distance is None else distance
+        return self.target_start + self.path.offset(d)
+
+    @property
+    def speed_m_s(self) -> float:
+        return self.config.speed_mm_s / 1000.0
+
+    def step(self, u: np.ndarray) -> None:
+        """Integrate a joint-velocity command over one step, within the arm's limits."""
+        u = np.asarray(u, dtype=float)
+        if u.shape != (self.n_joints,) or not np.isfinite(u).all():
+            u = np.zeros(self.n_joints)
+        v = self.arm.velocity_limit
+        u = np.clip(u, -v, v)
+        self.q = self.arm.clamp(self.q + u * self.dt)
+        self.t += self.dt
+        if self.target_moving:
+            self.path_distance += self.speed_m_s * self.dt
+
+    # ------------------------------------------------------------------ truth
+    def project(self, q: np.ndarray | None = None, target: np.ndarray | None = None, margin: float = 12.0) -> Projection:
+        """True projections of target, landmarks and calibration marks."""
+        T = self.T_world_rig(q)
+        p_t = self.target_position() if target is None else target
+        pts = np.vstack([p_t[None], self.landmarks, self.calibration])
+        uv_l, z_l, uv_r, z_r = self.rig.project(T, pts)
+        vis = self.camera.in_image(uv_l, z_l, margin) & self.camera.in_image(uv_r, z_r, margin)
+        L = len(self.landmarks)
+        return Projection(uv_l[0], uv_r[0], bool(vis[0]), uv_l[1:1 + L], uv_r[1:1 + L], vis[1:1 + L],
+                          uv_l[1 + L:], uv_r[1 + L:], vis[1 + L:])
+
+    def true_feature(self, q: np.ndarray | None = None, target: np.ndarray | None = None) -> np.ndarray:
+        """True target feature ``[x1, y1, x2, y2]`` [px]."""
+        T = self.T_world_rig(q)
+        p_t = self.target_position() if target is None else target
+        uv_l, _, uv_r, _ = self.rig.project(T, p_t[None])
+        return np.concatenate([uv_l[0], uv_r[0]])
+
+    def true_jacobian(self, eps: float = 1e-6) -> np.ndarray:
+        """True image Jacobian ``dx_o/dtheta`` with the target held still (central differences), (4, n)."""
+        p_t = self.target_position()
+        J = np.zeros((4, self.n_joints))
+        for j in range(self.n_joints):
+            dq = np.zeros(self.n_joints)
+            dq[j] = eps
+            J[:, j] = (self.true_feature(self.q + dq, p_t) - self.true_feature(self.q - dq, p_t)) / (2 * eps)
+        return J
+
+    # ------------------------------------------------------------------ rendering
+    def background_plane(self):
+        """A large cluttered wall behind the scene, facing the rig."""
+        from .render import BackgroundPlane
+
+        p0 = self.T_world_rig0[:3, 3]
+        return BackgroundPlane(p0 + 3.2 * self.forward, -self.forward, self.up, 12.0, 9.0)
+
+    def static_markers(self) -> list:
+        """Landmark and calibration markers (they never move), facing the rig's start position."""
+        from .render import Marker
+
+        p0 = self.T_world_rig0[:3, 3]
+        out = []
+        for kind, pts in (("landmark", self.landmarks), ("calibration", self.calibration)):
+            for i, p in enumerate(pts):
+                n = p0 - p
+                out.append(Marker(p, n / np.linalg.norm(n), self.config.marker_size, kind, i, up=self.up))
+        return out
+
+    def target_marker(self):
+        from .render import Marker
+
+        p = self.target_position()
+        return Marker(p, -self.forward, self.config.target_size, "target", 0, up=self.up)
+
+    def camera_poses(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.rig.camera_poses(self.T_world_rig())
