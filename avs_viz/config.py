@@ -59,6 +59,8 @@ class ControllerConfig:
         ff_maneuver_gate: normalised innovation above which the filter re-opens its
             covariance (a reversal of the target's motion).
         explore_step: joint step of the initial exploration [rad].
+        explore_cycles: how often the exploration visits every joint (more averages the
+            pixel noise out of the initial Jacobian).
         x_od: desired feature ``[x1, y1, x2, y2]`` [px]; ``None`` is the centre of both images.
         dt: control period T [s].
     """
@@ -70,15 +72,16 @@ class ControllerConfig:
     estimator: str = "rls"
     broyden_alpha: float = 0.3
     p0: float = 10.0
-    trace_max: float = 200.0
-    damping: float = 0.01
+    trace_max: float = 1e4
+    damping: float = 0.1
     u_max: float = 0.9
     null_gain: float = 0.5
     latency_ticks: int = 1
     ff_meas_noise_px: float = 0.5
     ff_accel_px_s2: float = 300.0
     ff_maneuver_gate: float = 4.0
-    explore_step: float = 0.01
+    explore_step: float = 0.02
+    explore_cycles: int = 2
     x_od: tuple[float, float, float, float] | None = None
     dt: float = 1.0 / 30.0
 
@@ -101,6 +104,8 @@ class ControllerConfig:
         _check(self.ff_meas_noise_px > 0 and self.ff_accel_px_s2 > 0 and self.ff_maneuver_gate > 0,
                "feed-forward filter settings must be positive")
         _check(0 < self.explore_step <= 0.2, f"explore_step must be in (0, 0.2] rad, got {self.explore_step}")
+        _check(isinstance(self.explore_cycles, int) and 1 <= self.explore_cycles <= 10,
+               f"explore_cycles must be a whole number from 1 to 10, got {self.explore_cycles!r}")
         _check(self.dt > 0, f"dt must be positive, got {self.dt}")
         if self.x_od is not None:
             _check(len(self.x_od) == 4 and all(math.isfinite(float(v)) for v in self.x_od), "x_od must be 4 finite numbers")

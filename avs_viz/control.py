@@ -193,7 +193,7 @@ class AVSController:
 
     def _restart(self) -> None:
         self.phase = "explore"
-        self._moves = exploration_moves(self.n, self.config.explore_step)
+        self._moves = np.tile(exploration_moves(self.n, self.config.explore_step), (self.config.explore_cycles, 1))
         self._tick = 0
         self._explore_data: list[tuple[np.ndarray, np.ndarray]] = []
         self._prev: Observation | None = None
@@ -302,7 +302,7 @@ class AVSController:
             if c.mode == "extended":
                 split = self._split(prev, obs)
                 if split is not None:
-                    est.update(dtheta, split.dx_self)
+                    est.update(dtheta, split.dx_self_epipolar)
                     status.x_prime = split.x_prime.copy()
                     status.fit_residual_px = split.fit_residual_px
                     self.filter.update(split.dx_target)
@@ -385,7 +385,19 @@ def servo_command(c: ControllerConfig, J: np.ndarray, x_od: np.ndarray, x_o: np.
 
 
 def damped_pinv(J: np.ndarray, damping: float) -> np.ndarray:
-    """Damped pseudo-inverse ``J^T (J J^T + lambda^2 I)^-1`` with ``lambda = damping * sigma_max``."""
-    JJt = J @ J.T
-    lam2 = (damping**2) * max(np.linalg.eigvalsh(JJt)[-1], 1e-12)
-    return J.T @ np.linalg.inv(JJt + lam2 * np.eye(J.shape[0]))
+    """Selectively damped pseudo-inverse of ``J`` (m, n) -> (n, m).
+
+    Singular values at or above ``eps = damping * sigma_max`` are inverted exactly; below it
+    the gain ``sigma / (sigma^2 + lambda^2)`` with ``lambda^2 = eps^2 - sigma^2`` falls
+    linearly to zero (``sigma / eps^2``), continuous at ``eps``. Well-conditioned directions
+    keep their exact inverse (the feed-forward is not attenuated there); weak ones (the
+    depth direction of a 10 cm stereo baseline, the near-duplicate rows ``y1 ~ y2``) are
+    suppressed instead of amplifying noise.
+    """
+    U, s, Vt = np.linalg.svd(J, full_matrices=False)
+    if s.size == 0 or not s[0] > 0:
+        return np.zeros((J.shape[1], J.shape[0]))
+    eps = damping * s[0]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        gain = np.where(s >= eps, 1.0 / np.where(s > 0, s, 1.0), s / max(eps * eps, 1e-300))
+    return (Vt.T * gain) @ U.T

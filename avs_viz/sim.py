@@ -65,6 +65,47 @@ class GeometricVision:
                            self._noisy(p.landmarks_left), self._noisy(p.landmarks_right), p.landmarks_visible.copy())
 
 
+class _StereoFeatureTracker:
+    """Template trackers of one camera: a tight search and a wide one that re-acquires.
+
+    Prediction for the next image: landmarks move with the median image motion of the
+    landmarks found (they are all stationary, so one camera motion moves them together);
+    the target with its own last motion. A lost feature is carried along with that median
+    motion and searched in a window three times as wide until it is found again.
+    """
+
+    def __init__(self, gray: np.ndarray, uv0: np.ndarray, search_radius: int = 30):
+        from .tracker import TemplateTracker
+
+        self.near = TemplateTracker(search_radius=search_radius)
+        self.wide = TemplateTracker(search_radius=3 * search_radius)
+        self.near.init(gray, uv0)
+        self.wide.init(gray, uv0)
+        self.uv = np.asarray(uv0, dtype=float).copy()  # (N, 2) last estimate
+        self.ok = np.ones(len(uv0), dtype=bool)
+        self.pred = self.uv.copy()
+        self.score = np.ones(len(uv0))
+
+    def track(self, gray: np.ndarray):
+        res = self.near.track(gray, self.pred)
+        uv, ok, score = res.uv.copy(), res.ok.copy(), res.score.copy()
+        lost = ~ok
+        if lost.any():
+            pred = np.where(lost[:, None], self.pred, np.nan)
+            wide = self.wide.track(gray, pred)
+            take = lost & wide.ok
+            uv[take], ok[take], score[take] = wide.uv[take], True, wide.score[take]
+        uv = np.where(ok[:, None], uv, self.pred)
+        both = ok & self.ok
+        both[0] = False  # the target moves on its own
+        motion = np.median(uv[both] - self.uv[both], axis=0) if both.any() else np.zeros(2)
+        nxt = uv + motion
+        if ok[0] and self.ok[0]:
+            nxt[0] = uv[0] + (uv[0] - self.uv[0])
+        self.pred, self.uv, self.ok, self.score = nxt, uv, ok, score
+        return uv, ok
+
+
 class RenderVision:
     """Rendered images and template tracking, as the paper's tracking module did.
 
@@ -77,23 +118,18 @@ class RenderVision:
 
     def __init__(self, world: World, noise_px: float, rng: np.random.Generator, seed: int):
         from .render import SceneRenderer
-        from .tracker import TemplateTracker
+        from .tracker import to_gray
 
         self.world, self.noise_px, self.rng = world, float(noise_px), rng
         self.renderer = SceneRenderer(world.camera, world.background_plane(), seed=seed,
                                       image_noise_gray=world.config.image_noise_gray)
         self._landmark_markers = world.static_markers()
         self.images = self.render()
-        gl, gr = (TemplateTracker.to_gray(im) for im in self.images)
+        gl, gr = (to_gray(im) for im in self.images)
         p = world.project()
-        self.track_left = TemplateTracker()
-        self.track_right = TemplateTracker()
-        self.track_left.init(gl, np.vstack([p.target_left[None], p.landmarks_left]))
-        self.track_right.init(gr, np.vstack([p.target_right[None], p.landmarks_right]))
-        self._calib_sel = (p.calibration_left[p.calibration_visible], p.calibration_right[p.calibration_visible],
-                           p.landmarks_visible)
-        self._last = None
-        self._vel = None
+        self.left = _StereoFeatureTracker(gl, np.vstack([p.target_left[None], p.landmarks_left]))
+        self.right = _StereoFeatureTracker(gr, np.vstack([p.target_right[None], p.landmarks_right]))
+        self._calib_sel = (p.calibration_left[p.calibration_visible], p.calibration_right[p.calibration_visible])
 
     def render(self) -> tuple[np.ndarray, np.ndarray]:
         markers = list(self._landmark_markers) + [self.world.target_marker()]
@@ -101,23 +137,18 @@ class RenderVision:
         return (self.renderer.render(T_l, markers, self.rng), self.renderer.render(T_r, markers, self.rng))
 
     def calibration_points(self) -> tuple[np.ndarray, np.ndarray]:
-        """Track the marks in a fresh frame of the start pose (used once, for rectification)."""
-        from .tracker import TemplateTracker
+        """Track landmarks and calibration marks in a fresh frame of the start pose (used once)."""
+        from .tracker import TemplateTracker, to_gray
 
-        cal_l, cal_r, lm_vis = self._calib_sel
-        gl, gr = (TemplateTracker.to_gray(im) for im in self.images)
+        cal_l, cal_r = self._calib_sel
+        gl, gr = (to_gray(im) for im in self.images)
         tl, tr = TemplateTracker(), TemplateTracker()
-        tl.init(gl, cal_l)
-        tr.init(gr, cal_r)
-        imgs = self.render()
-        gl2, gr2 = (TemplateTracker.to_gray(im) for im in imgs)
+        tl.init(gl, np.vstack([self.left.uv[1:], cal_l]))
+        tr.init(gr, np.vstack([self.right.uv[1:], cal_r]))
+        gl2, gr2 = (to_gray(im) for im in self.render())
         rl, rr = tl.track(gl2), tr.track(gr2)
-        ll, lr = self.track_left.track(gl2), self.track_right.track(gr2)
-        ok_c = rl.ok & rr.ok
-        ok_l = (ll.ok & lr.ok)[1:] & lm_vis
-        left = np.vstack([ll.uv[1:][ok_l], rl.uv[ok_c]])
-        right = np.vstack([lr.uv[1:][ok_l], rr.uv[ok_c]])
-        return self._noisy(left), self._noisy(right)
+        ok = rl.ok & rr.ok
+        return self._noisy(rl.uv[ok]), self._noisy(rr.uv[ok])
 
     def _noisy(self, uv):
         if self.noise_px <= 0:
@@ -125,20 +156,15 @@ class RenderVision:
         return uv + self.rng.normal(0.0, self.noise_px, uv.shape)
 
     def measure(self) -> Measurement:
+        from .tracker import to_gray
+
         self.images = self.render()
-        gl, gr = (self.track_left.to_gray(im) for im in self.images)
-        pred_l = pred_r = None
-        if self._last is not None and self._vel is not None:
-            pred_l = self._last[0] + self._vel[0]
-            pred_r = self._last[1] + self._vel[1]
-        rl = self.track_left.track(gl, pred_l)
-        rr = self.track_right.track(gr, pred_r)
-        if self._last is not None:
-            self._vel = (rl.uv - self._last[0], rr.uv - self._last[1])
-        self._last = (rl.uv.copy(), rr.uv.copy())
-        uv_l, uv_r = self._noisy(rl.uv), self._noisy(rr.uv)
-        return Measurement(uv_l[0].copy(), uv_r[0].copy(), bool(rl.ok[0] and rr.ok[0]),
-                           uv_l[1:].copy(), uv_r[1:].copy(), (rl.ok[1:] & rr.ok[1:]).copy())
+        gl, gr = (to_gray(im) for im in self.images)
+        uv_l, ok_l = self.left.track(gl)
+        uv_r, ok_r = self.right.track(gr)
+        uv_l, uv_r = self._noisy(uv_l), self._noisy(uv_r)
+        return Measurement(uv_l[0].copy(), uv_r[0].copy(), bool(ok_l[0] and ok_r[0]),
+                           uv_l[1:].copy(), uv_r[1:].copy(), (ok_l[1:] & ok_r[1:]).copy())
 
 
 # ---------------------------------------------------------------------------- run

@@ -297,12 +297,17 @@ class VSTIFSplit:
         dx_self: :math:`x'_o(k+1) - x_o(k)` (eq. 26), (4,) [px per step].
         dx_target: :math:`x_o(k+1) - x'_o(k+1)` (eq. 27), (4,) [px per step].
         fit_residual_px: the transition's fit residual on the landmarks [rectified px].
+        dx_self_epipolar: :math:`x'_o(k+1) - \\bar x_o(k)` where :math:`\\bar x_o(k)` is
+            :math:`x_o(k)` moved onto its epipolar constraint (both rows averaged). The
+            VSTIF carries that averaged row, so this difference is free of the tracker's
+            row noise that ``dx_self`` keeps: the estimator's input of choice.
     """
 
     x_prime: np.ndarray
     dx_self: np.ndarray
     dx_target: np.ndarray
     fit_residual_px: float
+    dx_self_epipolar: np.ndarray | None = None
 
 
 def _as_feature(name: str, x) -> np.ndarray:
@@ -346,6 +351,7 @@ def split_motion(
     ref_k1 = rectifier.rectify(lm_left_k1, lm_right_k1)
     o_k = rectifier.rectify(xo_k[None, :2], xo_k[None, 2:])
     transition = fit_transition(ref_k, ref_k1, model)
-    left, right = rectifier.unrectify(transition.apply(o_k))
-    x_prime = np.concatenate([left[0], right[0]])
-    return VSTIFSplit(x_prime, x_prime - xo_k, xo_k1 - x_prime, transition.residual_px)
+    pts = rectifier.unrectify(np.vstack([transition.apply(o_k), o_k]))
+    x_prime = np.concatenate([pts[0][0], pts[1][0]])
+    x_bar = np.concatenate([pts[0][1], pts[1][1]])
+    return VSTIFSplit(x_prime, x_prime - xo_k, xo_k1 - x_prime, transition.residual_px, x_prime - x_bar)

@@ -9,15 +9,20 @@ from avs_viz.errors import ConfigError
 from avs_viz.jacobian import RLSJacobian
 
 
-def test_damped_pinv_is_the_pseudo_inverse_without_damping_and_shrinks_with_it():
+def test_damped_pinv_is_exact_above_the_threshold_and_suppresses_weak_directions():
     rng = np.random.default_rng(0)
-    J = rng.normal(0, 300, (4, 7))
-    np.testing.assert_allclose(damped_pinv(J, 0.0), np.linalg.pinv(J), rtol=1e-8, atol=1e-12)
-    Jd = damped_pinv(J, 0.1)
-    assert np.linalg.norm(Jd, 2) < np.linalg.norm(np.linalg.pinv(J), 2)
-    # a rank-deficient J stays finite with damping
-    J[3] = J[2]
-    assert np.isfinite(damped_pinv(J, 0.01)).all()
+    U, _ = np.linalg.qr(rng.normal(size=(4, 4)))
+    V, _ = np.linalg.qr(rng.normal(size=(7, 7)))
+    s = np.array([450.0, 300.0, 10.0, 1e-6])  # a strong, a medium, a depth-like and a null direction
+    J = U @ np.diag(s) @ V[:4]
+    np.testing.assert_allclose(damped_pinv(J, 0.0), np.linalg.pinv(J, rcond=1e-12), rtol=1e-6, atol=1e-9)
+    Jd = damped_pinv(J, 0.1)  # eps = 45
+    # exact inverse on the strong directions
+    np.testing.assert_allclose(J @ Jd @ U[:, :2], U[:, :2], atol=1e-9)
+    # gain sigma / eps^2 below the threshold: the depth direction is 20x weaker, the null one ~0
+    np.testing.assert_allclose(np.linalg.norm(Jd @ U[:, 2]), 10.0 / 45.0**2, rtol=1e-9)
+    assert np.linalg.norm(Jd @ U[:, 3]) < 1e-8
+    assert np.isfinite(damped_pinv(np.zeros((4, 7)), 0.1)).all()
 
 
 def test_zero_error_and_no_target_motion_give_zero_command():
@@ -40,7 +45,7 @@ def test_command_reduces_the_error_at_the_gain_and_cancels_target_motion():
     x_od, x_o = np.array([320.0, 240, 320, 240]), np.array([300.0, 250, 310, 250])
     v = np.array([50.0, -10, 50, -10])
     u, _ = servo_command(c, J, x_od, x_o, np.zeros(7), v, [], None)
-    np.testing.assert_allclose(J @ u, 5.0 * (x_od - x_o) - v, rtol=1e-9)
+    np.testing.assert_allclose(J @ u, 5.0 * (x_od - x_o) - v, rtol=1e-9, atol=1e-9)
 
 
 def test_latency_prediction_accounts_for_pending_commands():

@@ -1,0 +1,611 @@
+"""OpenCV renderer of one camera image of the simulated scene (world side: knows the truth).
+
+The scene is a set of planar square markers (landmarks, calibration marks, the target) in
+front of a large textured background plane. Each camera image is built from
+
+1. one ``cv2.warpPerspective`` of a cluttered background texture through the
+   plane-induced homography ``H = K [R r_x, R r_y, R p + t] A`` (pixels not covered get a
+   plain colour),
+2. one small ``cv2.warpPerspective`` per visible marker into its bounding box only, far to
+   near (painter's order), from the smallest level of a mip pyramid at least as large as
+   the marker on screen (so bilinear sampling minifies by less than 2; the levels are
+   pre-blurred against aliasing). ``BORDER_TRANSPARENT`` makes the warp composite in place
+   with the bilinearly warped coverage of the texture square as alpha: anti-aliased edges,
+   exactly the premultiplied-alpha blend with a warped mask (checked in the tests),
+3. Gaussian sensor noise taken from a pre-computed noise bank at an offset drawn from the
+   caller's ``numpy.random.Generator`` (deterministic for a seed, ~0.1 ms per image).
+
+Pixel convention (the one of OpenCV and of :meth:`PinholeCamera.project`): the pixel with
+integer indices ``(u, v)`` has its centre at image coordinates ``(u, v)``. A texture of
+``S x S`` pixels covers ``[-0.5, S - 0.5]^2`` and its centre is at ``((S-1)/2, (S-1)/2)``.
+"""
+
+from __future__ import annotations
+
+import functools
+import operator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Sequence
+
+import cv2
+import numpy as np
+
+from .camera import PinholeCamera, inv_T
+from .errors import ConfigError
+
+MARKER_KINDS = ("landmark", "calibration", "target")
+
+# Fill colour of each kind (BGR): landmarks blue-ish, calibration marks yellow-green, target red.
+KIND_COLORS: dict[str, tuple[int, int, int]] = {
+    "landmark": (205, 125, 35),
+    "calibration": (40, 205, 175),
+    "target": (45, 40, 215),
+}
+_BLACK = (20, 20, 20)
+_WHITE = (240, 240, 240)
+_MASTER_SIZE = 512  # textures are drawn at this size, then area-averaged to the mip levels
+_NEAR = 0.01  # [m] markers with a corner closer than this to the camera plane are skipped
+
+
+def _unit(v: np.ndarray, name: str) -> np.ndarray:
+    v = np.asarray(v, dtype=float).reshape(3)
+    n = float(np.linalg.norm(v))
+    if not np.isfinite(n) or n < 1e-12:
+        raise ConfigError(f"{name} must be a finite non-zero 3-vector, got {v}")
+    return v / n
+
+
+def _plane_axes(normal: np.ndarray, up: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+    """In-plane axes ``(right, down)`` of a plane facing a viewer along ``-normal``.
+
+    ``right = up x normal`` makes ``(right, down, -normal)`` a right-handed frame with OpenCV
+    axes, so a camera looking straight at the plane sees texture x to the right, y down.
+    """
+    if up is None:
+        up = np.array([0.0, 0.0, 1.0]) if abs(normal[2]) < 0.9 else np.array([0.0, -1.0, 0.0])
+    up = np.asarray(up, dtype=float).reshape(3)
+    up = up - (up @ normal) * normal
+    n_up = float(np.linalg.norm(up))
+    if n_up < 1e-9:
+        raise ConfigError("the up direction must not be parallel to the normal")
+    up = up / n_up
+    return np.cross(up, normal), -up
+
+
+@dataclass(frozen=True, eq=False)
+class Marker:
+    """A planar square marker in the world.
+
+    Attributes:
+        center: centre (3,) [m], world frame.
+        normal: unit normal (3,), pointing towards the viewer (the textured side).
+        size: side length [m].
+        kind: ``"landmark" | "calibration" | "target"`` (picks the colour scheme).
+        index: picks a distinct texture within the kind.
+        up: in-plane direction of the texture's top edge (3,); ``None`` takes world +z
+            (world -y when the normal is close to z). Only the texture's rotation depends on it.
+        corners: derived, (4, 3) [m], order top-left, top-right, bottom-right, bottom-left
+            as seen from the front.
+    """
+
+    center: np.ndarray
+    normal: np.ndarray
+    size: float
+    kind: str = "landmark"
+    index: int = 0
+    up: np.ndarray | None = None
+    right_axis: np.ndarray = field(init=False, repr=False)
+    down_axis: np.ndarray = field(init=False, repr=False)
+    corners: np.ndarray = field(init=False, repr=False)
+    _frame: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        c = np.array(self.center, dtype=float).reshape(3)  # a copy: the caller's stays writable
+        if not np.all(np.isfinite(c)):
+            raise ConfigError(f"marker centre must be finite, got {c}")
+        n = _unit(self.normal, "marker normal")
+        if not (np.isfinite(self.size) and self.size > 0):
+            raise ConfigError(f"marker size must be > 0 [m], got {self.size}")
+        if self.kind not in MARKER_KINDS:
+            raise ConfigError(f"marker kind must be one of {MARKER_KINDS}, got {self.kind!r}")
+        if int(self.index) != self.index or self.index < 0:
+            raise ConfigError(f"marker index must be a non-negative integer, got {self.index}")
+        r, d = _plane_axes(n, self.up)
+        h = 0.5 * float(self.size)
+        corners = c + h * np.array([-r - d, r - d, r + d, -r + d])  # (4, 3)
+        frame = np.stack([r, d, n, c])  # (4, 3), stacked once for the renderer
+        for name, value in (("center", c), ("normal", n), ("right_axis", r), ("down_axis", d), ("corners", corners), ("_frame", frame)):
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "index", int(self.index))
+        object.__setattr__(self, "size", float(self.size))
+
+
+@dataclass(frozen=True, eq=False)
+class BackgroundPlane:
+    """The large cluttered plane behind the scene.
+
+    Attributes:
+        point: centre of the textured rectangle (3,) [m], world frame.
+        normal: unit normal (3,) towards the viewer.
+        up: in-plane up direction of the texture (3,) (made orthogonal to the normal).
+        width, height: extent of the textured rectangle [m].
+        right_axis, down_axis: derived in-plane unit axes (3,) of the texture's x and y.
+    """
+
+    point: np.ndarray
+    normal: np.ndarray
+    up: np.ndarray
+    width: float
+    height: float
+    right_axis: np.ndarray = field(init=False, repr=False)
+    down_axis: np.ndarray = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        p = np.array(self.point, dtype=float).reshape(3)
+        n = _unit(self.normal, "background normal")
+        if not (np.isfinite(self.width) and np.isfinite(self.height) and self.width > 0 and self.height > 0):
+            raise ConfigError(f"background size must be > 0 [m], got {self.width} x {self.height}")
+        r, d = _plane_axes(n, self.up)
+        for name, value in (("point", p), ("normal", n), ("up", -d), ("right_axis", r), ("down_axis", d)):
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+        object.__setattr__(self, "width", float(self.width))
+        object.__setattr__(self, "height", float(self.height))
+
+
+# --------------------------------------------------------------------------------------
+# Textures
+# --------------------------------------------------------------------------------------
+
+
+def _code_bits(kind: str, index: int, seed: int) -> np.ndarray:
+    """8 sector bits, unique per (kind, index) for index < 254, never all equal."""
+    kind_id = MARKER_KINDS.index(kind)
+    perm = np.random.default_rng([seed, 7919, kind_id]).permutation(np.arange(1, 255))
+    code = int(perm[index % perm.size])
+    return np.array([(code >> b) & 1 for b in range(8)], dtype=bool)
+
+
+def _draw_marker_master(kind: str, index: int, seed: int) -> np.ndarray:
+    """Marker texture at ``_MASTER_SIZE`` px, BGR uint8.
+
+    From the centre out: a disc of the kind colour, a black ring, a white ring, an annulus of
+    8 black/white sectors coding the index, the kind colour, a black square border. The
+    pattern is symmetric about the exact centre ``((S-1)/2, (S-1)/2)``, up to the sectors.
+    """
+    S = _MASTER_SIZE
+    col = KIND_COLORS[kind]
+    img = np.empty((S, S, 3), np.uint8)
+    img[:] = _BLACK
+    b = int(round(0.06 * S))
+    img[b : S - b, b : S - b] = col
+    shift = 4
+    c = int(round((S - 1) / 2.0 * (1 << shift)))
+    centre = (c, c)
+
+    def disc(radius_frac: float, colour: tuple[int, int, int]) -> None:
+        cv2.circle(img, centre, int(round(radius_frac * S * (1 << shift))), colour, -1, cv2.LINE_AA, shift)
+
+    bits = _code_bits(kind, index, seed)
+    r_code = int(round(0.36 * S * (1 << shift)))
+    for k, bit in enumerate(bits):
+        cv2.ellipse(img, centre, (r_code, r_code), 0.0, 45.0 * k, 45.0 * (k + 1), _WHITE if bit else _BLACK, -1, cv2.LINE_AA, shift)
+    disc(0.25, _WHITE)
+    disc(0.18, _BLACK)
+    disc(0.10, col)
+    return img
+
+
+def _mip_levels(master: np.ndarray, sizes: Sequence[int], blur: float) -> list[np.ndarray]:
+    """Area-averaged BGR levels (opaque), each blurred by a Gaussian of ``blur`` texels.
+
+    INTER_AREA keeps the centred pixel mapping ``x_l = (x_0 + 0.5) S_l / S_0 - 0.5`` that
+    the homographies assume. The blur stands for the pixel's area integration and the lens
+    PSF: without it, bilinear sampling at a minification in [1, 2) aliases, and the
+    rendered pattern moves unevenly with sub-pixel shifts (up to ~0.2 px tracking error on
+    a 23 px marker; ~0.08 px with ``blur=0.8``). The symmetric kernel does not move the
+    pattern's centre. Reflection at the texture border keeps the black frame black.
+    """
+    out = []
+    for s in sizes:
+        lvl = master if master.shape[0] == s else cv2.resize(master, (s, s), interpolation=cv2.INTER_AREA)
+        if blur > 0:
+            lvl = cv2.GaussianBlur(lvl, (0, 0), blur, borderType=cv2.BORDER_REFLECT)
+        lvl = np.ascontiguousarray(lvl)
+        lvl.setflags(write=False)
+        out.append(lvl)
+    return out
+
+
+class MarkerTextures:
+    """Procedural, deterministic marker textures with a mip pyramid, per (kind, index).
+
+    Args:
+        seed: picks the index codes; equal seeds give equal textures.
+        texture_dir: optional folder with ``{kind}_{index:03d}.png`` (as written by
+            :func:`export_textures`); a file found there replaces the procedural texture.
+        sizes: mip level sizes [px], largest first.
+        blur: Gaussian blur of every level [texels] (anti-aliasing and lens PSF).
+    """
+
+    def __init__(self, seed: int = 0, texture_dir: str | Path | None = None, sizes: Sequence[int] = (128, 64, 32, 16), blur: float = 0.8):
+        sizes = tuple(int(s) for s in sizes)
+        if not sizes or any(s < 4 for s in sizes) or list(sizes) != sorted(sizes, reverse=True):
+            raise ConfigError(f"texture sizes must be >= 4 px and decreasing, got {sizes}")
+        if not (np.isfinite(blur) and blur >= 0):
+            raise ConfigError(f"texture blur must be >= 0 [texels], got {blur}")
+        self.seed = int(seed)
+        self.sizes = sizes
+        self.blur = float(blur)
+        self.texture_dir = None if texture_dir is None else Path(texture_dir)
+        self._cache: dict[tuple[str, int], list[np.ndarray]] = {}
+        self._sizes_f = np.asarray(sizes, dtype=float)
+
+    def master(self, kind: str, index: int) -> np.ndarray:
+        """Full-resolution BGR texture."""
+        if kind not in MARKER_KINDS:
+            raise ConfigError(f"marker kind must be one of {MARKER_KINDS}, got {kind!r}")
+        if self.texture_dir is not None:
+            path = self.texture_dir / f"{kind}_{index:03d}.png"
+            if path.is_file():
+                img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+                if img is None or img.shape[0] != img.shape[1]:
+                    raise ConfigError(f"{path} is not a square colour image")
+                return img
+        return _draw_marker_master(kind, index, self.seed)
+
+    def levels(self, kind: str, index: int) -> list[np.ndarray]:
+        """Mip pyramid, sizes ``self.sizes``: (S, S, 3) uint8 BGR, read-only."""
+        key = (kind, int(index))
+        lv = self._cache.get(key)
+        if lv is None:
+            lv = _mip_levels(self.master(kind, index), self.sizes, self.blur)
+            self._cache[key] = lv
+        return lv
+
+    def level_for(self, size_px: float) -> int:
+        """Index of the smallest level at least ``size_px`` wide (else the largest): the
+        level the renderer samples for a marker whose longest edge is ``size_px`` on screen."""
+        return max(int(np.searchsorted(-self._sizes_f, -float(size_px), side="right")) - 1, 0)
+
+    @staticmethod
+    def center_color(kind: str) -> np.ndarray:
+        """BGR colour of the central disc, (3,) uint8."""
+        return np.array(KIND_COLORS[kind], dtype=np.uint8)
+
+
+def export_textures(directory: str | Path, seed: int = 0, counts: dict[str, int] | None = None, size: int = 128) -> list[Path]:
+    """Write marker textures as PNG files ``{kind}_{index:03d}.png`` (``size`` px).
+
+    The default counts (12 landmarks, 8 calibration marks, 1 target) at 128 px take ~80 KB.
+    """
+    counts = {"landmark": 12, "calibration": 8, "target": 1} if counts is None else counts
+    directory = Path(directory)
+    directory.mkdir(parents=True, exist_ok=True)
+    paths = []
+    for kind, n in counts.items():
+        for i in range(n):
+            img = cv2.resize(_draw_marker_master(kind, i, seed), (size, size), interpolation=cv2.INTER_AREA)
+            p = directory / f"{kind}_{i:03d}.png"
+            cv2.imwrite(str(p), img, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+            paths.append(p)
+    return paths
+
+
+@functools.lru_cache(maxsize=4)
+def clutter_texture(width: int = 2048, height: int = 1536, seed: int = 0) -> tuple[np.ndarray, ...]:
+    """Cluttered background texture and its area-averaged mip levels (BGR uint8, read-only).
+
+    Smooth colour gradients overlaid with random rectangles, circles, lines and blobs of
+    muted colours, lightly blurred. About 0.1 s to build; cached.
+    """
+    rng = np.random.default_rng([seed, 4242])
+    low = (rng.uniform(80, 170, size=(6, 8, 1)) + rng.uniform(-20, 20, size=(6, 8, 3))).astype(np.float32)
+    img = cv2.resize(low, (width, height), interpolation=cv2.INTER_CUBIC)
+    img = np.clip(img, 0, 255).astype(np.uint8)
+    scale = max(width, height)
+
+    def colour() -> tuple[int, int, int]:
+        grey = rng.uniform(30, 220)
+        c = grey + rng.uniform(-30, 30, size=3)
+        return tuple(int(v) for v in np.clip(c, 0, 255))
+
+    n_shapes = int(700 * width * height / (2048 * 1536))
+    for _ in range(n_shapes):
+        s = float(np.exp(rng.uniform(np.log(0.004), np.log(0.12)))) * scale
+        x, y = rng.uniform(0, width), rng.uniform(0, height)
+        kind = rng.integers(0, 5)
+        thick = -1 if rng.random() < 0.6 else int(rng.integers(2, 9))
+        if kind == 0:
+            w, h = s * rng.uniform(0.3, 1.5), s * rng.uniform(0.3, 1.5)
+            cv2.rectangle(img, (int(x), int(y)), (int(x + w), int(y + h)), colour(), thick, cv2.LINE_AA)
+        elif kind == 1:
+            cv2.circle(img, (int(x), int(y)), max(int(s / 2), 2), colour(), thick, cv2.LINE_AA)
+        elif kind == 2:
+            a = rng.uniform(0, np.pi)
+            p2 = (int(x + s * np.cos(a)), int(y + s * np.sin(a)))
+            cv2.line(img, (int(x), int(y)), p2, colour(), int(rng.integers(2, 10)), cv2.LINE_AA)
+        elif kind == 3:
+            axes = (max(int(s * rng.uniform(0.2, 0.8)), 2), max(int(s * rng.uniform(0.2, 0.8)), 2))
+            cv2.ellipse(img, (int(x), int(y)), axes, float(rng.uniform(0, 180)), 0, 360, colour(), -1, cv2.LINE_AA)
+        else:
+            k = int(rng.integers(3, 7))
+            ang = np.sort(rng.uniform(0, 2 * np.pi, k))
+            rad = s * rng.uniform(0.3, 0.7, k)
+            pts = np.stack([x + rad * np.cos(ang), y + rad * np.sin(ang)], axis=1).astype(np.int32)
+            cv2.fillPoly(img, [pts], colour(), cv2.LINE_AA)
+    img = cv2.GaussianBlur(img, (0, 0), 1.0)
+    levels = [img]
+    while min(levels[-1].shape[:2]) >= 128:
+        prev = levels[-1]
+        levels.append(cv2.resize(prev, (prev.shape[1] // 2, prev.shape[0] // 2), interpolation=cv2.INTER_AREA))
+    for lv in levels:
+        lv.setflags(write=False)
+    return tuple(levels)
+
+
+# --------------------------------------------------------------------------------------
+# Renderer
+# --------------------------------------------------------------------------------------
+
+
+def _texture_to_plane(size_m_x: float, size_m_y: float, n_px_x: int, n_px_y: int) -> np.ndarray:
+    """Affine map texture pixel (x, y, 1) -> plane coordinates (a, b, 1) [m], centred."""
+    sx, sy = size_m_x / n_px_x, size_m_y / n_px_y
+    return np.array([[sx, 0.0, sx * 0.5 - 0.5 * size_m_x], [0.0, sy, sy * 0.5 - 0.5 * size_m_y], [0.0, 0.0, 1.0]])
+
+
+class SceneRenderer:
+    """Renders the image of one pinhole camera (BGR uint8).
+
+    Args:
+        camera: intrinsics and image size.
+        background_plane: the cluttered plane behind the scene (a :class:`BackgroundPlane`
+            or a tuple ``(point, normal, up, width_m, height_m)``); ``None``: plain colour.
+        seed: seeds the textures and the noise bank.
+        image_noise_gray: standard deviation of the additive Gaussian noise [grey levels],
+            independent per pixel, the same in the three channels (so the grey image
+            carries exactly this noise), rounded to integers.
+        texture_dir: optional folder of marker PNGs (see :class:`MarkerTextures`).
+        plain_color: BGR of pixels that no surface covers.
+        background_size: (width, height) [px] of the background texture.
+        background_downscale: 1, 2 or 4: the background is warped at ``1/downscale`` of the
+            image resolution and enlarged bilinearly (a defocused background, ~40 % cheaper
+            at 2); markers are always drawn at full resolution.
+        noise_frames: noise bank length in frames; the bank offset drawn per image is
+            uniform over ``noise_frames - 1`` frames' worth of samples.
+    """
+
+    def __init__(
+        self,
+        camera: PinholeCamera,
+        background_plane: BackgroundPlane | tuple | None = None,
+        seed: int = 0,
+        image_noise_gray: float = 2.0,
+        texture_dir: str | Path | None = None,
+        plain_color: tuple[int, int, int] = (95, 100, 105),
+        background_size: tuple[int, int] = (2048, 1536),
+        background_downscale: int = 1,
+        noise_frames: int = 4,
+    ):
+        if not (np.isfinite(image_noise_gray) and image_noise_gray >= 0):
+            raise ConfigError(f"image_noise_gray must be >= 0, got {image_noise_gray}")
+        if noise_frames < 2:
+            raise ConfigError(f"noise_frames must be >= 2, got {noise_frames}")
+        if background_downscale not in (1, 2, 4):
+            raise ConfigError(f"background_downscale must be 1, 2 or 4, got {background_downscale}")
+        if camera.width % background_downscale or camera.height % background_downscale:
+            raise ConfigError("the image size must be divisible by background_downscale")
+        if background_plane is not None and not isinstance(background_plane, BackgroundPlane):
+            background_plane = BackgroundPlane(*background_plane)
+        self.camera = camera
+        self.background_plane = background_plane
+        self.seed = int(seed)
+        self.image_noise_gray = float(image_noise_gray)
+        self.plain_color = tuple(int(c) for c in plain_color)
+        self.background_downscale = int(background_downscale)
+        self.textures = MarkerTextures(seed=seed, texture_dir=texture_dir)
+        self._K = camera.K
+        self._size = (int(camera.width), int(camera.height))
+        self._bg_levels = clutter_texture(int(background_size[0]), int(background_size[1]), self.seed) if background_plane is not None else ()
+        self._noise_frames = int(noise_frames)
+        self._noise: tuple[np.ndarray, np.ndarray] | None = None
+        self._marker_cache: tuple = ((), None)
+
+    # -- public -----------------------------------------------------------------------
+
+    def render(self, T_world_cam: np.ndarray, markers: Sequence[Marker] = (), rng: np.random.Generator | None = None) -> np.ndarray:
+        """Render the camera image.
+
+        Args:
+            T_world_cam: camera pose in the world (4, 4).
+            markers: the markers to draw. Markers with a corner nearer than 1 cm to the
+                camera plane (or behind it), seen from their back, or wholly outside the
+                image are skipped; the others are drawn far to near, clipped to the image.
+                Passing the same marker objects again reuses their stacked geometry.
+            rng: when given (and ``image_noise_gray > 0``), sensor noise is added, drawn
+                from it; ``None`` gives the noise-free image.
+
+        Returns:
+            A new (H, W, 3) uint8 BGR image.
+        """
+        T_cam_world = inv_T(np.asarray(T_world_cam, dtype=float))
+        R_cw, t_cw = T_cam_world[:3, :3], T_cam_world[:3, 3]
+        img = self._render_background(R_cw, t_cw)
+        if len(markers):
+            self._draw_markers(img, R_cw, t_cw, markers)
+        if rng is not None:
+            self.add_noise(img, rng)
+        return img
+
+    def add_noise(self, img: np.ndarray, rng: np.random.Generator) -> None:
+        """Add the sensor noise to ``img`` in place; the bank offset is drawn from ``rng``."""
+        if self.image_noise_gray <= 0:
+            return
+        pos, neg = self._noise_bank()
+        n = img.size
+        if n > pos.size or img.ndim != 3 or img.shape[2] != 3:
+            raise ConfigError(f"expected a BGR image at most the camera's size, got {img.shape}")
+        off = 3 * int(rng.integers(0, (pos.size - n) // 3 + 1))  # whole pixels: equal noise per channel
+        shape = img.shape
+        # Per element only one of pos/neg is non-zero, so two saturating uint8 ops are exact.
+        cv2.add(img, pos[off : off + n].reshape(shape), dst=img)
+        cv2.subtract(img, neg[off : off + n].reshape(shape), dst=img)
+
+    # -- noise ------------------------------------------------------------------------
+
+    def _noise_bank(self) -> tuple[np.ndarray, np.ndarray]:
+        """Positive and negative parts (flat uint8) of rounded N(0, sigma^2) samples, each
+        repeated for the 3 channels."""
+        if self._noise is None:
+            W, H = self._size
+            n = self._noise_frames * W * H
+            z = np.random.default_rng([self.seed, 99991]).standard_normal(n, dtype=np.float32)
+            z = np.rint(z * np.float32(self.image_noise_gray))
+            np.clip(z, -255, 255, out=z)
+            z = np.repeat(z, 3)
+            self._noise = (np.maximum(z, 0).astype(np.uint8), np.maximum(-z, 0).astype(np.uint8))
+        return self._noise
+
+    # -- background -------------------------------------------------------------------
+
+    def _plain(self) -> np.ndarray:
+        W, H = self._size
+        img = np.empty((H, W, 3), np.uint8)
+        img[:] = self.plain_color
+        return img
+
+    def _render_background(self, R_cw: np.ndarray, t_cw: np.ndarray) -> np.ndarray:
+        bp = self.background_plane
+        if bp is None:
+            return self._plain()
+        p_c = R_cw @ bp.point + t_cw
+        n_c = R_cw @ bp.normal
+        if n_c @ p_c >= -1e-9:  # camera behind (or in) the plane: nothing to see
+            return self._plain()
+        return self._warp_background(R_cw, t_cw, p_c, n_c)
+
+    def _warp_background(self, R_cw: np.ndarray, t_cw: np.ndarray, p_c: np.ndarray, n_c: np.ndarray) -> np.ndarray:
+        bp = self.background_plane
+        W, H = self._size
+        k = self.background_downscale
+        # Image at 1/k resolution: x_k = (x + 0.5)/k - 0.5.
+        D = np.array([[1.0 / k, 0.0, 0.5 / k - 0.5], [0.0, 1.0 / k, 0.5 / k - 0.5], [0.0, 0.0, 1.0]])
+        h0, w0 = self._bg_levels[0].shape[:2]
+        # texture px -> plane (a, b) [m] -> camera -> image: H0 = D K [R r, R d, R p + t] A
+        H0 = D @ self._K @ np.column_stack([R_cw @ bp.right_axis, R_cw @ bp.down_axis, p_c]) @ _texture_to_plane(bp.width, bp.height, w0, h0)
+        # Mip level from the local scale at the plane point on the optical axis:
+        # |det J| = |det H0| / w^3 (image px^2 per texture px^2) at a texture point with w = 1.
+        level = 0
+        try:
+            x_tex = np.linalg.solve(H0, D @ np.array([self._K[0, 2], self._K[1, 2], 1.0]))
+            area = abs(np.linalg.det(H0)) / abs(H0[2] @ (x_tex / x_tex[2])) ** 3
+            if np.isfinite(area) and area > 0:
+                # floor: the residual minification stays in [1, 2), which bilinear handles
+                level = int(np.clip(np.floor(np.log2(max(1.0 / np.sqrt(area), 1.0))), 0, len(self._bg_levels) - 1))
+        except np.linalg.LinAlgError:
+            pass
+        hl, wl = self._bg_levels[level].shape[:2]
+        sx, sy = w0 / wl, h0 / hl
+        # INTER_AREA levels: x_0 = (x_l + 0.5) s - 0.5
+        L = np.array([[sx, 0.0, 0.5 * (sx - 1.0)], [0.0, sy, 0.5 * (sy - 1.0)], [0.0, 0.0, 1.0]])
+        size = (W // k, H // k)
+        img = cv2.warpPerspective(
+            self._bg_levels[level], H0 @ L, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=self.plain_color
+        )
+        if k > 1:
+            img = cv2.resize(img, (W, H), interpolation=cv2.INTER_LINEAR)
+        half_axes = np.stack([0.5 * bp.width * bp.right_axis, 0.5 * bp.height * bp.down_axis])  # (2, 3)
+        corners = bp.point + np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]) @ half_axes
+        if np.any(corners @ R_cw[2] + t_cw[2] <= _NEAR):
+            self._mask_behind(img, n_c, p_c)
+        return img
+
+    def _mask_behind(self, img: np.ndarray, n_c: np.ndarray, p_c: np.ndarray) -> None:
+        """Paint plain the pixels whose ray meets the (partly behind) plane behind the camera.
+
+        The ray ``X = lam K^-1 (u, v, 1)`` meets ``n_c . X = n_c . p_c`` (< 0: the camera is
+        on the front side) at ``lam > 0`` iff ``n_c . K^-1 (u, v, 1) < 0``: a half-plane.
+        """
+        W, H = self._size
+        g = np.linalg.inv(self._K).T @ n_c  # g . (u, v, 1) = n_c . K^-1 (u, v, 1)
+        rect = np.array([[-0.5, -0.5], [W - 0.5, -0.5], [W - 0.5, H - 0.5], [-0.5, H - 0.5]])
+        vals = rect @ g[:2] + g[2]
+        bad = []  # the half-plane g . x >= 0 (ray meets the plane behind), clipped to the image
+        for i in range(4):
+            a, b = rect[i], rect[(i + 1) % 4]
+            va, vb = vals[i], vals[(i + 1) % 4]
+            if va >= 0:
+                bad.append(a)
+            if (va >= 0) != (vb >= 0):
+                bad.append(a + (b - a) * va / (va - vb))
+        if len(bad) >= 3:
+            cv2.fillPoly(img, [np.round(np.array(bad)).astype(np.int32)], self.plain_color)
+
+    # -- markers ----------------------------------------------------------------------
+
+    def _stacked(self, markers: Sequence[Marker]) -> tuple:
+        """Geometry of ``markers`` stacked into arrays, cached while the same objects come."""
+        cached, data = self._marker_cache
+        if data is not None and len(cached) == len(markers) and all(map(operator.is_, cached, markers)):
+            return data
+        pts = np.stack([m._frame for m in markers])  # (M, 4, 3): right, down, normal, centre
+        corners = np.stack([m.corners for m in markers])  # (M, 4, 3)
+        size = np.array([m.size for m in markers])
+        tex = [self.textures.levels(m.kind, m.index) for m in markers]
+        data = (pts, corners, size, tex)
+        self._marker_cache = (tuple(markers), data)
+        return data
+
+    def _draw_markers(self, img: np.ndarray, R_cw: np.ndarray, t_cw: np.ndarray, markers: Sequence[Marker]) -> None:
+        W, H = self._size
+        K = self._K
+        frames, corners, size, tex = self._stacked(markers)
+        fc = frames @ R_cw.T  # (M, 4, 3): axes and centre rotated into the camera frame
+        pc = corners @ R_cw.T + t_cw  # (M, 4, 3) [m], camera frame
+        centre_c = fc[:, 3] + t_cw
+        z = pc[..., 2]
+        # in front (every corner beyond the near plane) and seen from the front side
+        visible = (z.min(axis=1) > _NEAR) & ((fc[:, 2] * centre_c).sum(axis=1) < 0)
+        idx = np.flatnonzero(visible)
+        if idx.size == 0:
+            return
+        uv = pc[idx, :, :2] / z[idx, :, None] * np.diag(K)[:2] + K[:2, 2]  # (m, 4, 2) [px]
+        box = np.concatenate([np.floor(uv.min(axis=1)) - 1, np.ceil(uv.max(axis=1)) + 2], axis=1)  # (m, 4)
+        box = np.clip(box, 0, (W, H, W, H)).astype(int)  # ROI x0, y0, x1, y1, clipped to the image
+        keep = (box[:, 2] > box[:, 0]) & (box[:, 3] > box[:, 1])
+        if not keep.all():
+            idx, uv, box = idx[keep], uv[keep], box[keep]
+            if idx.size == 0:
+                return
+        # Mip level: the smallest texture at least as large as the longest projected edge
+        # (minification in [1, 2), which bilinear sampling handles), else the largest.
+        d = uv - uv[:, (1, 2, 3, 0)]
+        edge = np.sqrt((d * d).sum(axis=2).max(axis=1))  # (m,) [px]
+        sizes = self.textures._sizes_f  # decreasing
+        li = np.maximum(np.searchsorted(-sizes, -edge, side="right") - 1, 0)
+        S = sizes[li]
+        s = size[idx]
+        # texture px (x, y, 1) -> marker plane (a, b, 1) [m] -> ROI px:
+        #   H = T_roi K [R r, R d, R c + t] A,  A = [[s/S, 0, s(1/S - 1)/2], [0, s/S, .], [0, 0, 1]]
+        G = np.empty((idx.size, 3, 3))
+        G[:, :, :2] = fc[idx, :2].transpose(0, 2, 1)
+        G[:, :, 2] = centre_c[idx]
+        Hm = K @ G
+        Hm[:, :2] -= box[:, :2, None] * Hm[:, 2:3]  # T_roi: shift by the ROI origin
+        a, b = s / S, 0.5 * s * (1.0 / S - 1.0)
+        Hm[:, :, 2] += b[:, None] * (Hm[:, :, 0] + Hm[:, :, 1])  # right-multiply by A
+        Hm[:, :, :2] *= a[:, None, None]
+        order = (-z[idx].sum(axis=1)).argsort().tolist()  # far first
+        idx_l, li_l, box_l = idx.tolist(), li.tolist(), box.tolist()
+        warp, inter, transparent = cv2.warpPerspective, cv2.INTER_LINEAR, cv2.BORDER_TRANSPARENT
+        for j in order:
+            xa, ya, xb, yb = box_l[j]
+            # BORDER_TRANSPARENT with bilinear sampling takes the destination's own value for
+            # the taps that fall outside the texture, so each output pixel becomes
+            # alpha * texture + (1 - alpha) * roi with alpha the bilinear coverage of the
+            # texture square: the premultiplied-alpha composite with a bilinearly warped mask
+            # (anti-aliased edges), done in place by a single call.
+            warp(tex[idx_l[j]][li_l[j]], Hm[j], (xb - xa, yb - ya), img[ya:yb, xa:xb], inter, transparent)
