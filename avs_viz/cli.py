@@ -11,8 +11,9 @@ import math
 import sys
 from pathlib import Path
 
-from .config import ARMS, ESTIMATORS, MODELS, MODES, PATHS, VISIONS, ControllerConfig, RunConfig, WorldConfig
-from .errors import AVSError
+from .config import (ARMS, ESTIMATORS, MODELS, MODES, PATHS, VISIONS, ControllerConfig, RunConfig, WorldConfig,
+                     parse_occlusion)
+from .errors import AVSError, ConfigError
 
 _W = WorldConfig()
 _C = ControllerConfig()
@@ -55,6 +56,11 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--arm", choices=ARMS, default=_W.arm, help="robot arm (default %(default)s)")
     s.add_argument("--gain", type=_number(float), default=_C.gain, metavar="K", help="feedback gain K [1/s] (default %(default)s)")
     s.add_argument("--rho", type=_number(float), default=_C.rho, help="RLS forgetting factor (default %(default)s)")
+    s.add_argument("--occlude", action="append", default=[], metavar="WHAT:T0-T1",
+                   help="inject an occlusion: target, landmarks (all) or landmarkN hidden from T0 to T1 s of "
+                        "tracking time; repeatable (e.g. --occlude target:3-4 --occlude landmark2:5-9)")
+    s.add_argument("--moving-landmark", metavar="I[@T0]", default=None,
+                   help="fault: landmark I is not stationary, moving at 300 mm/s from T0 s (default 2) on")
     s.add_argument("--estimator", choices=ESTIMATORS, default=_C.estimator, help="Jacobian estimator (default %(default)s)")
 
     o = p.add_argument_group("output")
@@ -71,10 +77,23 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _moving_landmark(text: str | None) -> tuple[int | None, float]:
+    if text is None:
+        return None, WorldConfig.moving_landmark_start
+    idx, _, t0 = text.partition("@")
+    try:
+        return int(idx), float(t0) if t0 else WorldConfig.moving_landmark_start
+    except ValueError:
+        raise ConfigError(f"bad --moving-landmark {text!r}: expected I or I@T0, e.g. 3 or 3@2.5") from None
+
+
 def run_config_from_args(args: argparse.Namespace) -> RunConfig:
     """Build (and validate) the run configuration; raises ConfigError on bad values."""
+    moving, moving_t0 = _moving_landmark(args.moving_landmark)
     world = WorldConfig(arm=args.arm, speed_mm_s=args.speed, landmarks=args.landmarks, vision=args.vision,
-                        noise_px=args.noise, path=args.path)
+                        noise_px=args.noise, path=args.path,
+                        occlusions=tuple(parse_occlusion(o) for o in args.occlude),
+                        moving_landmark=moving, moving_landmark_start=moving_t0)
     ctrl = ControllerConfig(mode=args.mode, model=args.model, gain=args.gain, rho=args.rho,
                             latency_ticks=args.latency, estimator=args.estimator)
     return RunConfig(world=world, controller=ctrl, duration=args.duration, seed=args.seed)

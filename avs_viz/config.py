@@ -58,6 +58,8 @@ class ControllerConfig:
         ff_accel_px_s2: process noise of that filter: the target's image acceleration [px/s^2].
         ff_maneuver_gate: normalised innovation above which the filter re-opens its
             covariance (a reversal of the target's motion).
+        landmark_gate_px: residual [rectified px] above which a landmark is left out of the
+            transition fit (the gate grows to 4 robust standard deviations under noise).
         explore_step: joint step of the initial exploration [rad].
         explore_cycles: how often the exploration visits every joint (more averages the
             pixel noise out of the initial Jacobian).
@@ -80,6 +82,7 @@ class ControllerConfig:
     ff_meas_noise_px: float = 0.5
     ff_accel_px_s2: float = 300.0
     ff_maneuver_gate: float = 4.0
+    landmark_gate_px: float = 1.5
     explore_step: float = 0.02
     explore_cycles: int = 2
     x_od: tuple[float, float, float, float] | None = None
@@ -90,7 +93,7 @@ class ControllerConfig:
         _check(self.model in MODELS, f"unknown model {self.model!r}; choose one of {', '.join(MODELS)}")
         _check(self.estimator in ESTIMATORS, f"unknown estimator {self.estimator!r}; choose one of {', '.join(ESTIMATORS)}")
         for name in ("gain", "rho", "broyden_alpha", "p0", "trace_max", "damping", "u_max", "null_gain",
-                     "ff_meas_noise_px", "ff_accel_px_s2", "ff_maneuver_gate", "explore_step", "dt"):
+                     "ff_meas_noise_px", "ff_accel_px_s2", "ff_maneuver_gate", "landmark_gate_px", "explore_step", "dt"):
             _finite_number(getattr(self, name), name)
         _check(self.gain >= 0, f"gain must be >= 0, got {self.gain}")
         _check(0 < self.rho <= 1, f"rho must be in (0, 1], got {self.rho}")
@@ -103,6 +106,7 @@ class ControllerConfig:
                f"latency must be a whole number of ticks from 0 to 30, got {self.latency_ticks!r}")
         _check(self.ff_meas_noise_px > 0 and self.ff_accel_px_s2 > 0 and self.ff_maneuver_gate > 0,
                "feed-forward filter settings must be positive")
+        _check(self.landmark_gate_px > 0, f"landmark_gate_px must be positive, got {self.landmark_gate_px}")
         _check(0 < self.explore_step <= 0.2, f"explore_step must be in (0, 0.2] rad, got {self.explore_step}")
         _check(isinstance(self.explore_cycles, int) and 1 <= self.explore_cycles <= 10,
                f"explore_cycles must be a whole number from 1 to 10, got {self.explore_cycles!r}")
@@ -134,6 +138,12 @@ class WorldConfig:
             means 0.3 in geometric vision and 0 in render vision (the tracker's own error).
         image_noise_gray: sensor noise of rendered images [grey levels].
         marker_size, target_size: side of landmark/calibration markers and the target [m].
+        occlusions: injected faults ``(what, index, t0, t1)``: ``what`` is ``"target"``,
+            ``"landmark"`` (landmark ``index``) or ``"landmarks"`` (all); hidden from both
+            cameras from ``t0`` to ``t1`` [s of tracking time]. See :func:`parse_occlusion`.
+        moving_landmark: index of a landmark that is not stationary after all (a fault),
+            or ``None``; it starts to move at ``moving_landmark_start`` [s of tracking time]
+            at ``moving_landmark_speed_mm_s`` along the image's x direction.
     """
 
     arm: str = "panda"
@@ -154,6 +164,10 @@ class WorldConfig:
     image_noise_gray: float = 2.0
     marker_size: float = 0.1
     target_size: float = 0.12
+    occlusions: tuple = ()
+    moving_landmark: int | None = None
+    moving_landmark_start: float = 2.0
+    moving_landmark_speed_mm_s: float = 300.0
 
     def __post_init__(self):
         _check(self.arm in ARMS, f"unknown arm {self.arm!r}; choose one of {', '.join(ARMS)}")
@@ -181,12 +195,67 @@ class WorldConfig:
         _check(0 <= self.image_noise_gray <= 50, "image noise must be in [0, 50] grey levels")
         _check(0.01 <= self.marker_size <= 0.5 and 0.01 <= self.target_size <= 0.5, "marker sizes must be in [0.01, 0.5] m")
 
+        for occ in self.occlusions:
+            _check(isinstance(occ, tuple) and len(occ) == 4 and occ[0] in ("target", "landmark", "landmarks"),
+                   f"bad occlusion {occ!r}: expected (what, index, t0, t1)")
+            what, idx, t0, t1 = occ
+            _check(isinstance(idx, int) and (what != "landmark" or 0 <= idx < self.landmarks),
+                   f"occluded landmark index {idx} is not one of the {self.landmarks} landmarks")
+            _check(math.isfinite(t0) and math.isfinite(t1) and 0 <= t0 < t1, f"occlusion times need 0 <= t0 < t1, got {t0}, {t1}")
+        if self.moving_landmark is not None:
+            _check(isinstance(self.moving_landmark, int) and 0 <= self.moving_landmark < self.landmarks,
+                   f"moving landmark index {self.moving_landmark!r} is not one of the {self.landmarks} landmarks")
+        _finite_number(self.moving_landmark_start, "moving_landmark_start")
+        _finite_number(self.moving_landmark_speed_mm_s, "moving_landmark_speed_mm_s")
+        _check(self.moving_landmark_start >= 0 and 0 <= self.moving_landmark_speed_mm_s <= 5000,
+               "moving landmark start must be >= 0 s and its speed in [0, 5000] mm/s")
+
+    def hidden(self, what: str, index: int, t: float) -> bool:
+        """Is the target (``what="target"``) or landmark ``index`` occluded at tracking time ``t``?"""
+        for kind, idx, t0, t1 in self.occlusions:
+            if not t0 <= t < t1:
+                continue
+            if what == "target" and kind == "target":
+                return True
+            if what == "landmark" and (kind == "landmarks" or (kind == "landmark" and idx == index)):
+                return True
+        return False
+
     @property
     def pixel_noise(self) -> float:
         """The effective pixel noise [px]."""
         if self.noise_px is not None:
             return float(self.noise_px)
         return 0.3 if self.vision == "geometric" else 0.0
+
+
+def parse_occlusion(text: str) -> tuple[str, int, float, float]:
+    """Parse ``WHAT:T0-T1`` with WHAT ``target``, ``landmarks`` (all) or ``landmarkN``.
+
+    >>> parse_occlusion("target:2-3.5")
+    ('target', 0, 2.0, 3.5)
+    >>> parse_occlusion("landmark4:5-8")
+    ('landmark', 4, 5.0, 8.0)
+    """
+    what, sep, span = text.partition(":")
+    t0s, sep2, t1s = span.partition("-")
+    if not sep or not sep2:
+        raise ConfigError(f"bad occlusion {text!r}: expected WHAT:T0-T1, e.g. target:2-3 or landmark4:5-8")
+    try:
+        t0, t1 = float(t0s), float(t1s)
+    except ValueError:
+        raise ConfigError(f"bad occlusion times in {text!r}: expected numbers of seconds") from None
+    if what == "target":
+        occ = ("target", 0, t0, t1)
+    elif what == "landmarks":
+        occ = ("landmarks", 0, t0, t1)
+    elif what.startswith("landmark") and what[8:].isdigit():
+        occ = ("landmark", int(what[8:]), t0, t1)
+    else:
+        raise ConfigError(f"bad occlusion target {what!r}: use target, landmarks or landmarkN")
+    if not (math.isfinite(t0) and math.isfinite(t1) and 0 <= t0 < t1):
+        raise ConfigError(f"occlusion {text!r} needs 0 <= T0 < T1")
+    return occ
 
 
 @dataclass(frozen=True)

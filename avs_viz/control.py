@@ -31,7 +31,7 @@ from .config import MIN_LANDMARKS, ControllerConfig
 from .errors import AVSError, ConfigError
 from .jacobian import BroydenJacobian, JacobianEstimator, RLSJacobian, exploration_moves, jacobian_from_exploration
 from .stereo import StereoRectifier
-from .vstif import split_motion
+from .vstif import VSTIFSplit, fit_transition
 
 
 @dataclass(frozen=True)
@@ -148,6 +148,8 @@ class ControllerStatus:
     u: np.ndarray
     landmarks_used: int
     notice: str = ""
+    inliers: np.ndarray | None = None  # (L,) landmarks the last transition fit used
+    rejected: np.ndarray | None = None  # (L,) landmarks rejected as not stationary
     fit_residual_px: float = float("nan")
     extra: dict = field(default_factory=dict)
 
@@ -191,6 +193,10 @@ class AVSController:
         self.rectifier = rect
         return rect
 
+    def _init_landmark_state(self, n_landmarks: int) -> None:
+        self.rejected = np.zeros(n_landmarks, dtype=bool)
+        self._strikes = np.zeros((n_landmarks, 6), dtype=bool)
+
     def _restart(self) -> None:
         self.phase = "explore"
         self._moves = np.tile(exploration_moves(self.n, self.config.explore_step), (self.config.explore_cycles, 1))
@@ -201,6 +207,8 @@ class AVSController:
         for _ in range(self.config.latency_ticks):
             self._pending.append(np.zeros(self.n))
         self.theta_home: np.ndarray | None = None
+        self._lost_ticks = 0
+        self.rejected: np.ndarray | None = None
         self.filter.reset()
         self.status = ControllerStatus("explore", self.config.mode, self.config.model, np.zeros((self.m, self.n)),
                                        None, np.zeros(self.m), np.zeros(self.n), 0)
@@ -239,6 +247,8 @@ class AVSController:
         """One control tick: observation in, joint-velocity command out [rad/s], (n,)."""
         if self.rectifier is None:
             raise AVSError("controller not calibrated: call calibrate() with the stereo marks first")
+        if self.rejected is None or len(self.rejected) != len(obs.landmarks_ok):
+            self._init_landmark_state(len(obs.landmarks_ok))
         if self.phase == "explore":
             u = self._explore(obs)
         else:
@@ -292,11 +302,14 @@ class AVSController:
         status.mode, status.model = c.mode, c.model
         status.x_prime = None
         status.notice = ""
-        if not obs.target_ok:
-            status.notice = "target lost: holding still, Jacobian frozen"
+        if not obs.target_ok or not np.isfinite(x_o).all():
+            # lost: decay to a stop, freeze the estimate, forget the target's motion
+            status.notice = "target lost: slowing to a stop, Jacobian frozen; searching"
             self.filter.reset()
-            return np.zeros(self.n)
-        if prev is not None and prev.target_ok:
+            self._lost_ticks += 1
+            return 0.5 * self.status.u
+        self._lost_ticks = 0
+        if prev is not None and prev.target_ok and np.isfinite(prev.x_o).all():
             dtheta = obs.theta - prev.theta
             dx_obs = x_o - prev.x_o
             if c.mode == "extended":
@@ -307,29 +320,79 @@ class AVSController:
                     status.fit_residual_px = split.fit_residual_px
                     self.filter.update(split.dx_target)
                 else:
-                    status.notice = "too few landmarks for the transition: Jacobian frozen, no feed-forward"
+                    self.filter.reset()
+                    status.notice = ("fewer than 3 usable landmarks: no VSTIF, so this tick runs as conventional "
+                                     "AVS with the Jacobian frozen")
             else:
                 est.update(dtheta, dx_obs)
-        u, v_ro = servo_command(c, est.J, self.x_od, x_o, obs.theta, self.filter.velocity if c.mode == "extended" else None,
-                                self._pending, self.theta_home)
+        v_ro = self.filter.velocity if c.mode == "extended" else None
+        u, v_ro = servo_command(c, est.J, self.x_od, x_o, obs.theta, v_ro, self._pending, self.theta_home)
         status.v_target = v_ro
         status.J = est.J.copy()
         return u
 
     def _split(self, prev: Observation, obs: Observation):
-        ok = prev.landmarks_ok & obs.landmarks_ok
-        model = self.config.model
-        if ok.sum() < MIN_LANDMARKS[model]:
-            if ok.sum() >= MIN_LANDMARKS["paper"]:
-                model = "paper"
-            else:
+        """VSTIF split with the landmarks qualified as references (paper Sec. 6).
+
+        The transition is fitted to every usable landmark; while more than the model's
+        minimum remain, the worst one is dropped if its residual exceeds the gate
+        (``landmark_gate_px`` or four robust standard deviations, whichever is larger) and
+        the fit repeated. A landmark dropped on 3 of the last 6 ticks is not stationary:
+        it is rejected for good. With too few landmarks the ``paper`` model (3) stands in;
+        with fewer than 3 there is no VSTIF.
+        """
+        c = self.config
+        usable = prev.landmarks_ok & obs.landmarks_ok & ~self.rejected
+        usable &= np.isfinite(prev.landmarks_left).all(1) & np.isfinite(obs.landmarks_left).all(1)
+        usable &= np.isfinite(prev.landmarks_right).all(1) & np.isfinite(obs.landmarks_right).all(1)
+        idx = np.flatnonzero(usable)
+        status = self.status
+        model = c.model
+        if len(idx) < MIN_LANDMARKS[model]:
+            model = "paper"
+            if len(idx) < MIN_LANDMARKS["paper"]:
+                status.landmarks_used = len(idx)
                 return None
-        self.status.landmarks_used = int(ok.sum())
+            status.notice = f"only {len(idx)} usable landmarks: the {c.model} model falls back to the paper's 3x3 model"
+        rect = self.rectifier
+        ref_k = rect.rectify(prev.landmarks_left[idx], prev.landmarks_right[idx])
+        ref_k1 = rect.rectify(obs.landmarks_left[idx], obs.landmarks_right[idx])
+        keep = np.ones(len(idx), dtype=bool)
+        dropped = np.zeros(len(idx), dtype=bool)
         try:
-            return split_motion(self.rectifier, prev.landmarks_left[ok], prev.landmarks_right[ok],
-                                obs.landmarks_left[ok], obs.landmarks_right[ok], prev.x_o, obs.x_o, model=model)
+            while True:
+                tr = fit_transition(ref_k[keep], ref_k1[keep], model)
+                res = np.linalg.norm(tr.apply(ref_k) - ref_k1, axis=1)
+                if keep.sum() <= MIN_LANDMARKS[model]:
+                    break
+                r_in = res[keep]
+                gate = max(c.landmark_gate_px, 4.0 * 1.4826 * float(np.median(r_in)))
+                worst = int(np.argmax(np.where(keep, res, -np.inf)))
+                if res[worst] <= gate:
+                    break
+                keep[worst] = False
+                dropped[worst] = True
+            o_k = rect.rectify(prev.x_o[None, :2], prev.x_o[None, 2:])
+            pts = rect.unrectify(np.vstack([tr.apply(o_k), o_k]))
         except ValueError:
             return None
+        # strikes: a landmark that keeps failing the gate is moving, not a reference
+        self._strikes = np.roll(self._strikes, 1, axis=1)
+        self._strikes[:, 0] = False
+        self._strikes[idx[dropped], 0] = True
+        newly = (self._strikes.sum(axis=1) >= 3) & ~self.rejected
+        if newly.any():
+            self.rejected |= newly
+        status.landmarks_used = int(keep.sum())
+        status.inliers = np.zeros(len(usable), dtype=bool)
+        status.inliers[idx[keep]] = True
+        status.rejected = self.rejected.copy()
+        if self.rejected.any() and not status.notice:
+            status.notice = f"landmarks {', '.join(map(str, np.flatnonzero(self.rejected)))} rejected: not stationary"
+        x_prime = np.concatenate([pts[0][0], pts[1][0]])
+        x_bar = np.concatenate([pts[0][1], pts[1][1]])
+        resid = float(np.sqrt(np.mean(res[keep] ** 2)))
+        return VSTIFSplit(x_prime, x_prime - prev.x_o, obs.x_o - x_prime, resid, x_prime - x_bar)
 
     def _guard(self, theta: np.ndarray, u: np.ndarray) -> np.ndarray:
         """No non-finite or out-of-limit command ever leaves the controller."""

@@ -14,9 +14,11 @@ metrics skip ``settle_s`` after that.
 
 from __future__ import annotations
 
+import dataclasses
+import os
 import time
 from collections import deque
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -61,8 +63,16 @@ class GeometricVision:
 
     def measure(self) -> Measurement:
         p = self.world.project()
-        return Measurement(self._noisy(p.target_left), self._noisy(p.target_right), p.target_visible,
-                           self._noisy(p.landmarks_left), self._noisy(p.landmarks_right), p.landmarks_visible.copy())
+        t_hidden, lm_hidden = self.world.hidden_masks()
+        t_ok = p.target_visible and not t_hidden
+        lm_ok = p.landmarks_visible & ~lm_hidden
+        tl, tr = self._noisy(p.target_left), self._noisy(p.target_right)
+        ll, lr = self._noisy(p.landmarks_left), self._noisy(p.landmarks_right)
+        if not t_ok:  # a tracker that does not see the target reports no position
+            tl[:] = tr[:] = np.nan
+        ll[~lm_ok] = np.nan
+        lr[~lm_ok] = np.nan
+        return Measurement(tl, tr, bool(t_ok), ll, lr, lm_ok)
 
 
 class _StereoFeatureTracker:
@@ -78,9 +88,13 @@ class _StereoFeatureTracker:
         from .tracker import TemplateTracker
 
         self.near = TemplateTracker(search_radius=search_radius)
-        self.wide = TemplateTracker(search_radius=3 * search_radius)
+        # re-acquisition searches more of the image, so it asks for a closer match
+        self.wide = TemplateTracker(search_radius=3 * search_radius, min_score=0.85)
+        self.full = TemplateTracker(search_radius=max(gray.shape), min_score=0.85)  # whole image, target only
         self.near.init(gray, uv0)
         self.wide.init(gray, uv0)
+        self.full.init(gray, uv0[:1])
+        self.lost_ticks = np.zeros(len(uv0), dtype=int)
         self.uv = np.asarray(uv0, dtype=float).copy()  # (N, 2) last estimate
         self.ok = np.ones(len(uv0), dtype=bool)
         self.pred = self.uv.copy()
@@ -95,6 +109,13 @@ class _StereoFeatureTracker:
             wide = self.wide.track(gray, pred)
             take = lost & wide.ok
             uv[take], ok[take], score[take] = wide.uv[take], True, wide.score[take]
+            if not ok[0] and self.lost_ticks[0] >= 5 and self.lost_ticks[0] % 3 == 0:
+                # the target has been gone a while: look for it in the whole image
+                h, w = gray.shape
+                full = self.full.track(gray, np.array([[w / 2.0, h / 2.0]]))
+                if full.ok[0]:
+                    uv[0], ok[0], score[0] = full.uv[0], True, full.score[0]
+        self.lost_ticks = np.where(ok, 0, self.lost_ticks + 1)
         uv = np.where(ok[:, None], uv, self.pred)
         both = ok & self.ok
         both[0] = False  # the target moves on its own
@@ -132,8 +153,20 @@ class RenderVision:
         self._calib_sel = (p.calibration_left[p.calibration_visible], p.calibration_right[p.calibration_visible])
 
     def render(self) -> tuple[np.ndarray, np.ndarray]:
-        markers = list(self._landmark_markers) + [self.world.target_marker()]
-        T_l, T_r = self.world.camera_poses()
+        w = self.world
+        t_hidden, lm_hidden = w.hidden_masks()
+        moving = w.config.moving_landmark
+        markers = []
+        for m in self._landmark_markers:
+            if m.kind == "landmark":
+                if lm_hidden[m.index]:
+                    continue
+                if m.index == moving:
+                    m = dataclasses.replace(m, center=w.landmarks[m.index])
+            markers.append(m)
+        if not t_hidden:
+            markers.append(w.target_marker())
+        T_l, T_r = w.camera_poses()
         return (self.renderer.render(T_l, markers, self.rng), self.renderer.render(T_r, markers, self.rng))
 
     def calibration_points(self) -> tuple[np.ndarray, np.ndarray]:
@@ -212,19 +245,67 @@ class RunResult:
     exploration_ticks: int
     wall_s: float
     realtime_factor: float
-    error_series: list = field(default_factory=list, repr=False)
+    tick_ms_mean: float = float("nan")
+    tick_ms_first_min: float = float("nan")  # mean tick time over the first minute of tracking
+    tick_ms_last_min: float = float("nan")  # ... and over the last minute
+    rss_mb_start: float = float("nan")  # resident memory when the run was built
+    rss_mb_end: float = float("nan")  # ... and at its end
 
-    def to_json(self, series: bool = False) -> dict:
-        d = asdict(self)
-        if not series:
-            d.pop("error_series")
-        return d
+    def to_json(self) -> dict:
+        return asdict(self)
 
 
-def _nanmean(values) -> float:
-    a = np.asarray(values, dtype=float)
-    a = a[np.isfinite(a)]
-    return float(a.mean()) if a.size else float("nan")
+def _rss_mb() -> float:
+    """Resident memory of this process [MB] (Linux /proc; NaN elsewhere)."""
+    try:
+        with open("/proc/self/statm") as f:
+            return int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE") / 2**20
+    except (OSError, ValueError, IndexError):
+        return float("nan")
+
+
+class _Mean:
+    __slots__ = ("n", "sum", "max")
+
+    def __init__(self):
+        self.n, self.sum, self.max = 0, 0.0, float("nan")
+
+    def add(self, v: float) -> None:
+        if v == v and abs(v) != float("inf"):
+            self.n += 1
+            self.sum += v
+            self.max = v if not self.max >= v else self.max
+
+    @property
+    def mean(self) -> float:
+        return self.sum / self.n if self.n else float("nan")
+
+
+class RunStats:
+    """Running statistics of the tracking phase: memory stays flat however long the run."""
+
+    def __init__(self, window_ticks: int = 1800):
+        self.err, self.vstif, self.jac, self.tracker, self.tick = _Mean(), _Mean(), _Mean(), _Mean(), _Mean()
+        self.steps = 0
+        self.lost_ticks = 0
+        self.tick_first: list[float] = []
+        self.tick_last: deque[float] = deque(maxlen=window_ticks)
+        self._window = window_ticks
+
+    def add(self, rec: "TickRecord", settled: bool, dt: float) -> None:
+        self.steps += 1
+        self.tick.add(rec.tick_s)
+        if len(self.tick_first) < self._window:
+            self.tick_first.append(rec.tick_s)
+        self.tick_last.append(rec.tick_s)
+        if not rec.target_ok:
+            self.lost_ticks += 1
+        elif np.isfinite(rec.x_meas[:2]).all():
+            self.tracker.add(float(np.hypot(*(rec.x_meas[:2] - rec.x_true[:2]))))
+        if settled:
+            self.err.add(rec.error_px)
+            self.vstif.add(rec.vstif_error_px)
+            self.jac.add(rec.jacobian_rel_error)
 
 
 class Simulation:
@@ -254,7 +335,10 @@ class Simulation:
         self.exploration_ticks = 0
         self._prev_target = self.world.target_position()
         self.records: list[TickRecord] = []
-        self.keep_records = True
+        #: keep every TickRecord (scripts, plots); long runs keep running statistics only
+        self.keep_records = run.duration <= 600
+        self.stats = RunStats()
+        self._rss_start = _rss_mb()
 
     @property
     def dt(self) -> float:
@@ -338,6 +422,8 @@ class Simulation:
                          x_prime_true, vstif_err, j_err, obs.target_ok, u.copy(), time.perf_counter() - t0)
         if self.keep_records:
             self.records.append(rec)
+        if phase == "track":
+            self.stats.add(rec, settled=(w.t_track - self.dt) >= self.run_config.settle_s - 1e-9, dt=self.dt)
         return rec
 
     def run(self, progress=None, max_explore_ticks: int = 600) -> RunResult:
@@ -356,28 +442,23 @@ class Simulation:
 
     def summary(self, wall_s: float) -> RunResult:
         rc = self.run_config
-        recs = [r for r in self.records if r.phase == "track"]
-        t_start = self.exploration_ticks * self.dt
-        settled = [r for r in recs if r.t - t_start >= rc.settle_s - 1e-9]
-        errs = np.array([r.error_px for r in settled])
-        lost_ticks = sum(1 for r in recs if not r.target_ok)
-        tracker_err = _nanmean([np.linalg.norm(r.x_meas[:2] - r.x_true[:2]) for r in recs if r.target_ok])
-        sim_s = len(self.records) * self.dt
+        s = self.stats
+        sim_s = self.tick_count * self.dt
         return RunResult(
             mode=rc.controller.mode, speed_mm_s=float(rc.world.speed_mm_s), model=rc.controller.model,
             vision=rc.world.vision, path=rc.world.path, landmarks=rc.world.landmarks,
             latency=rc.controller.latency_ticks, noise_px=rc.world.pixel_noise, seed=rc.seed,
             duration_s=float(rc.duration),
-            mean_error_px=float(errs.mean()) if errs.size else float("nan"),
-            max_error_px=float(errs.max()) if errs.size else float("nan"),
-            lost=lost_ticks > 0, lost_ticks=int(lost_ticks), steps=len(recs),
-            vstif_error_px=_nanmean([r.vstif_error_px for r in settled]),
-            jacobian_rel_error=_nanmean([r.jacobian_rel_error for r in settled]),
-            tracker_error_px=tracker_err,
+            mean_error_px=s.err.mean, max_error_px=s.err.max,
+            lost=s.lost_ticks > 0, lost_ticks=int(s.lost_ticks), steps=s.steps,
+            vstif_error_px=s.vstif.mean, jacobian_rel_error=s.jac.mean, tracker_error_px=s.tracker.mean,
             calibration_residual_px=self.calibration_residual_px,
             exploration_ticks=self.exploration_ticks,
             wall_s=float(wall_s), realtime_factor=float(sim_s / wall_s) if wall_s > 0 else float("inf"),
-            error_series=[round(float(e), 3) for e in errs],
+            tick_ms_mean=s.tick.mean * 1e3,
+            tick_ms_first_min=float(np.mean(s.tick_first)) * 1e3 if s.tick_first else float("nan"),
+            tick_ms_last_min=float(np.mean(s.tick_last)) * 1e3 if s.tick_last else float("nan"),
+            rss_mb_start=self._rss_start, rss_mb_end=_rss_mb(),
         )
 
 

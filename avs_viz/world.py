@@ -143,7 +143,9 @@ class World:
         self.landmarks = self._ring(rng, config.landmarks, config.landmark_distance, (0.48, 0.68), 0.3, 0.0)
         self.calibration = self._ring(rng, config.calibration_marks, config.landmark_distance, (0.55, 0.8), 0.35,
                                       np.pi / max(config.calibration_marks, 1))
+        self.landmarks0 = self.landmarks.copy()
         self.t = 0.0
+        self.t_track = 0.0  # time since the target started moving [s]
         self.path_distance = 0.0
         self.target_moving = False
 
@@ -194,6 +196,19 @@ class World:
         self.t += self.dt
         if self.target_moving:
             self.path_distance += self.speed_m_s * self.dt
+            self.t_track += self.dt
+            c = self.config
+            if c.moving_landmark is not None and self.t_track > c.moving_landmark_start:
+                moved = (self.t_track - c.moving_landmark_start) * c.moving_landmark_speed_mm_s / 1000.0
+                self.landmarks[c.moving_landmark] = self.landmarks0[c.moving_landmark] + moved * self.lateral
+
+    def hidden_masks(self) -> tuple[bool, np.ndarray]:
+        """Injected occlusions now: (target hidden, landmarks hidden (L,))."""
+        c, t = self.config, self.t_track
+        if not c.occlusions:
+            return False, np.zeros(len(self.landmarks), dtype=bool)
+        lm = np.array([c.hidden("landmark", i, t) for i in range(len(self.landmarks))], dtype=bool)
+        return c.hidden("target", 0, t), lm
 
     # ------------------------------------------------------------------ truth
     def project(self, q: np.ndarray | None = None, target: np.ndarray | None = None, margin: float = 12.0) -> Projection:

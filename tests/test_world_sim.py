@@ -104,8 +104,9 @@ def test_world_keeps_joints_within_limits_and_ignores_non_finite_commands():
 def test_same_seed_same_numbers():
     a = Simulation(_geo(seed=4, speed_mm_s=300.0)).run().to_json()
     b = Simulation(_geo(seed=4, speed_mm_s=300.0)).run().to_json()
+    timing = ("wall_s", "realtime_factor", "tick_ms_mean", "tick_ms_first_min", "tick_ms_last_min", "rss_mb_start", "rss_mb_end")
     for k in a:
-        if k not in ("wall_s", "realtime_factor"):
+        if k not in timing:
             assert a[k] == b[k] or (a[k] != a[k] and b[k] != b[k]), k
     c = Simulation(_geo(seed=5, speed_mm_s=300.0)).run().to_json()
     assert c["mean_error_px"] != a["mean_error_px"]
