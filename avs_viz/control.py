@@ -196,6 +196,7 @@ class AVSController:
     def _init_landmark_state(self, n_landmarks: int) -> None:
         self.rejected = np.zeros(n_landmarks, dtype=bool)
         self._strikes = np.zeros((n_landmarks, 6), dtype=bool)
+        self._resid_avg = np.zeros((n_landmarks, 3))
 
     def _restart(self) -> None:
         self.phase = "explore"
@@ -208,6 +209,8 @@ class AVSController:
             self._pending.append(np.zeros(self.n))
         self.theta_home: np.ndarray | None = None
         self._lost_ticks = 0
+        self._coast = 0
+        self._fallback = False
         self.rejected: np.ndarray | None = None
         self.filter.reset()
         self.status = ControllerStatus("explore", self.config.mode, self.config.model, np.zeros((self.m, self.n)),
@@ -314,15 +317,24 @@ class AVSController:
             dx_obs = x_o - prev.x_o
             if c.mode == "extended":
                 split = self._split(prev, obs)
+                if split is not None and not self._plausible(split, est.J @ dtheta):
+                    status.notice = "VSTIF implausible (landmark geometry too weak): conventional AVS this tick"
+                    split = None
                 if split is not None:
-                    est.update(dtheta, split.dx_self_epipolar)
+                    if not self._fallback:  # a weaker stand-in model does not teach the estimator
+                        est.update(dtheta, split.dx_self_epipolar)
                     status.x_prime = split.x_prime.copy()
                     status.fit_residual_px = split.fit_residual_px
                     self.filter.update(split.dx_target)
+                    self._coast = 0
                 else:
-                    self.filter.reset()
-                    status.notice = ("fewer than 3 usable landmarks: no VSTIF, so this tick runs as conventional "
-                                     "AVS with the Jacobian frozen")
+                    # no VSTIF: coast on the last target-motion estimate for a moment, then drop it
+                    self._coast += 1
+                    if self._coast > self.COAST_TICKS:
+                        self.filter.reset()
+                    if not status.notice:
+                        status.notice = ("fewer than 3 usable landmarks: no VSTIF, so this tick runs as "
+                                         "conventional AVS with the Jacobian frozen")
             else:
                 est.update(dtheta, dx_obs)
         v_ro = self.filter.velocity if c.mode == "extended" else None
@@ -330,6 +342,21 @@ class AVSController:
         status.v_target = v_ro
         status.J = est.J.copy()
         return u
+
+    #: ticks the target-motion estimate is kept without a VSTIF before it is dropped
+    COAST_TICKS = 15
+    #: landmark qualification: weight of the newest residual in each landmark's running
+    #: mean residual; a drift is a running mean above DRIFT_RATIO times the others' median
+    #: and above DRIFT_FLOOR_PX, on 3 of the last 6 ticks (at most a quarter are rejected)
+    DRIFT_ALPHA = 0.3
+    DRIFT_RATIO = 4.5
+    DRIFT_FLOOR_PX = 0.3
+
+    @staticmethod
+    def _plausible(split: VSTIFSplit, dx_expected: np.ndarray) -> bool:
+        """Does the VSTIF's self-motion agree, loosely, with what the Jacobian expects?"""
+        miss = np.linalg.norm(split.dx_self_epipolar - dx_expected)
+        return bool(np.isfinite(miss) and miss <= 5.0 + 0.5 * np.linalg.norm(dx_expected))
 
     def _split(self, prev: Observation, obs: Observation):
         """VSTIF split with the landmarks qualified as references (paper Sec. 6).
@@ -348,12 +375,14 @@ class AVSController:
         idx = np.flatnonzero(usable)
         status = self.status
         model = c.model
-        if len(idx) < MIN_LANDMARKS[model]:
+        self._fallback = len(idx) < MIN_LANDMARKS[model]
+        if self._fallback:
             model = "paper"
             if len(idx) < MIN_LANDMARKS["paper"]:
                 status.landmarks_used = len(idx)
                 return None
-            status.notice = f"only {len(idx)} usable landmarks: the {c.model} model falls back to the paper's 3x3 model"
+            status.notice = (f"only {len(idx)} usable landmarks: the {c.model} model falls back to the paper's 3x3 "
+                             "model, Jacobian frozen")
         rect = self.rectifier
         ref_k = rect.rectify(prev.landmarks_left[idx], prev.landmarks_right[idx])
         ref_k1 = rect.rectify(obs.landmarks_left[idx], obs.landmarks_right[idx])
@@ -365,8 +394,8 @@ class AVSController:
                 res = np.linalg.norm(tr.apply(ref_k) - ref_k1, axis=1)
                 if keep.sum() <= MIN_LANDMARKS[model]:
                     break
-                r_in = res[keep]
-                gate = max(c.landmark_gate_px, 4.0 * 1.4826 * float(np.median(r_in)))
+                # 4 sigma, sigma from the median residual norm (1.54 sigma for 3-D Gaussian residuals)
+                gate = max(c.landmark_gate_px, 4.0 / 1.54 * float(np.median(res[keep])))
                 worst = int(np.argmax(np.where(keep, res, -np.inf)))
                 if res[worst] <= gate:
                     break
@@ -376,12 +405,25 @@ class AVSController:
             pts = rect.unrectify(np.vstack([tr.apply(o_k), o_k]))
         except ValueError:
             return None
-        # strikes: a landmark that keeps failing the gate is moving, not a reference
+        # qualification: a landmark whose residual keeps pointing the same way is moving,
+        # not a reference; so is one that keeps failing the gate
+        signed = tr.apply(ref_k) - ref_k1  # (n, 3)
+        avg = self._resid_avg
+        avg[idx] = (1 - self.DRIFT_ALPHA) * avg[idx] + self.DRIFT_ALPHA * signed
+        # a drifter's running mean residual stands out from the other landmarks' (whose mean
+        # residuals are noise); it also biases the fit, so only the worst one is suspected
+        norms = np.linalg.norm(avg[idx], axis=1)
+        drifting = np.zeros(len(idx), dtype=bool)
+        if len(idx) > MIN_LANDMARKS["paper"]:
+            worst = int(np.argmax(norms))
+            others = np.delete(norms, worst)
+            drifting[worst] = norms[worst] > max(self.DRIFT_FLOOR_PX, self.DRIFT_RATIO * float(np.median(others)))
         self._strikes = np.roll(self._strikes, 1, axis=1)
         self._strikes[:, 0] = False
-        self._strikes[idx[dropped], 0] = True
+        self._strikes[idx[drifting], 0] = True
         newly = (self._strikes.sum(axis=1) >= 3) & ~self.rejected
-        if newly.any():
+        # at most a quarter of the landmarks are ever given up as drifting
+        if newly.any() and (self.rejected | newly).sum() <= max(1, len(self.rejected) // 4):
             self.rejected |= newly
         status.landmarks_used = int(keep.sum())
         status.inliers = np.zeros(len(usable), dtype=bool)

@@ -217,6 +217,7 @@ class TickRecord:
     target_ok: bool
     u: np.ndarray
     tick_s: float
+    notice: str = ""  # what the controller told the user this tick
 
 
 @dataclass
@@ -419,7 +420,7 @@ class Simulation:
             w.target_moving = True
         self.tick_count += 1
         rec = TickRecord(obs.t, phase, err, x_true, obs.x_o, None if st.x_prime is None else st.x_prime.copy(),
-                         x_prime_true, vstif_err, j_err, obs.target_ok, u.copy(), time.perf_counter() - t0)
+                         x_prime_true, vstif_err, j_err, obs.target_ok, u.copy(), time.perf_counter() - t0, st.notice)
         if self.keep_records:
             self.records.append(rec)
         if phase == "track":

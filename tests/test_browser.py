@@ -1,0 +1,122 @@
+"""The live demo in a real headless Chromium (playwright): the page loads, the GUI drives
+the control thread, the screenshot is not blank.
+
+Uses the Debian ``/usr/bin/chromium`` with the launch recipe of ENVIRONMENT.md (never
+``playwright install``); skipped when it or playwright is missing. WebGL runs in software,
+so the app uses its light scene.
+"""
+
+import socket
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:  # run from a checkout without installing the package
+    sys.path.insert(0, str(ROOT))
+
+CHROMIUM = "/usr/bin/chromium"
+LAUNCH_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+               "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+pytestmark = pytest.mark.browser
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _wait(pred, timeout: float, step: float = 0.1):
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        v = pred()
+        if v:
+            return v
+        time.sleep(step)
+    return pred()
+
+
+@pytest.fixture(scope="module")
+def sync_playwright():
+    if not Path(CHROMIUM).exists():
+        pytest.skip(f"{CHROMIUM} not found (apt-get install chromium)")
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        pytest.skip("playwright is not installed (pip install playwright; no `playwright install` needed)")
+    return sync_playwright
+
+
+@pytest.fixture()
+def app():
+    from avs_viz.config import RunConfig
+    from avs_viz.viz import DemoApp
+
+    run = RunConfig().with_(vision="geometric", speed_mm_s=150.0, mode="extended")
+    a = DemoApp(run, port=_free_port(), light=True).start()
+    yield a
+    a.stop()
+
+
+def _number_box(page, label: str):
+    """The text box beside a slider (typing there sets the value; arrow keys would orbit the camera)."""
+    return page.locator(f"xpath=//label[normalize-space(.)='{label}']/ancestor::div[.//input[@type='text']][1]"
+                        "//input[@type='text']").first
+
+
+def test_page_drives_the_control_thread_and_renders(app, sync_playwright, tmp_path):
+    import cv2
+
+    with sync_playwright() as p:
+        ctx = p.chromium.launch_persistent_context(str(tmp_path / "profile"), executable_path=CHROMIUM, headless=True,
+                                                   args=LAUNCH_ARGS, viewport={"width": 1280, "height": 800})
+        try:
+            page = ctx.pages[0] if ctx.pages else ctx.new_page()
+            errors = []
+            page.on("pageerror", lambda e: errors.append(str(e)))
+            page.goto(app.url)
+            page.wait_for_selector("canvas", timeout=30_000)
+            page.get_by_text("Speed [mm/s]").wait_for(timeout=30_000)
+            assert _wait(lambda: app.stats()["clients"] >= 1, 20), "the page never registered as a client"
+
+            # mode dropdown: open it and pick the other option
+            page.get_by_label("Mode", exact=True).click()
+            page.get_by_role("option", name="conventional", exact=True).click()
+            # speed slider: type into its number box
+            box = _number_box(page, "Speed [mm/s]")
+            box.click()
+            box.fill("600")
+            box.press("Enter")
+
+            got = _wait(lambda: (s := app.applied_settings())["mode"] == "conventional" and s["speed_mm_s"] == 600.0, 20)
+            s = app.applied_settings()
+            assert got, f"the control thread did not pick up the page's changes: {s}"
+            assert app.gui_handles["mode"].value == "conventional"
+
+            time.sleep(3)  # a few plot and image refreshes
+            close = page.locator(".mantine-Notification-closeButton")
+            if close.count():  # the "software WebGL" notice
+                close.first.click()
+            shot = tmp_path / "demo.png"
+            page.screenshot(path=str(shot))
+            assert not errors, f"page errors: {errors}"
+        finally:
+            ctx.close()
+
+    img = cv2.imread(str(shot))
+    assert img is not None and img.shape[0] >= 700 and img.shape[1] >= 1200
+    gray = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+    hist = np.bincount(gray.ravel(), minlength=256)
+    assert gray.std() > 20, "screenshot looks blank"
+    assert (hist > 0.001 * gray.size).sum() > 20, "screenshot has too few distinct grey levels"
+    # the canvas middle (the 3-D view) is not one flat colour
+    mid = gray[150:650, 400:900]
+    assert mid.std() > 5
+    st = app.stats()
+    print(f"with headless Chromium connected: {st}")
+    assert st["fault"] is None and st["ticks"] > 30

@@ -1,0 +1,77 @@
+"""The command line: documented JSON keys, exit status 2 with a message on bad input."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+KEYS = {"mode", "speed_mm_s", "model", "vision", "mean_error_px", "max_error_px", "lost", "steps",
+        "vstif_error_px", "jacobian_rel_error", "wall_s", "realtime_factor"}
+
+
+def _app(*args, timeout=120):
+    return subprocess.run([sys.executable, str(ROOT / "app.py"), *args], capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT)
+
+
+def test_headless_run_writes_the_documented_json(tmp_path):
+    out = tmp_path / "run.json"
+    p = _app("--headless", "--mode", "extended", "--speed", "300", "--duration", "2", "--seed", "1",
+             "--model", "projective", "--landmarks", "12", "--vision", "geometric", "--noise", "0.3",
+             "--latency", "1", "--path", "line", "--json", str(out))
+    assert p.returncode == 0, p.stderr
+    assert "mean error" in p.stdout
+    d = json.loads(out.read_text())
+    assert KEYS <= set(d)
+    assert d["mode"] == "extended" and d["speed_mm_s"] == 300 and d["vision"] == "geometric"
+    assert d["steps"] == 60 and not d["lost"]
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--speed", "-10"], "speed"),
+    (["--mode", "fast"], "invalid choice"),
+    (["--model", "projective", "--landmarks", "3"], "needs at least 5 landmarks"),
+    (["--landmarks", "2"], "landmarks"),
+    (["--duration", "0"], "duration"),
+    (["--duration", "nan"], "not a finite number"),
+    (["--seed", "x"], "not a whole number"),
+    (["--noise", "-1"], "noise"),
+    (["--latency", "-1"], "latency"),
+    (["--rho", "1.5"], "rho"),
+    (["--occlude", "target:3"], "occlusion"),
+    (["--occlude", "landmark99:1-2"], "landmark"),
+    (["--moving-landmark", "x"], "moving-landmark"),
+])
+def test_bad_values_exit_2_with_a_message_and_no_traceback(args, words):
+    p = _app("--headless", "--vision", "geometric", "--duration", "2", *args)
+    assert p.returncode == 2, (p.returncode, p.stderr)
+    assert words in p.stderr
+    assert "Traceback" not in p.stderr
+
+
+def test_sweep_needs_an_output_folder():
+    p = _app("--sweep", "--vision", "geometric")
+    assert p.returncode == 2 and "--out" in p.stderr
+
+
+def test_json_into_a_missing_folder_is_refused(tmp_path):
+    p = _app("--headless", "--vision", "geometric", "--duration", "2", "--json", str(tmp_path / "no" / "r.json"))
+    assert p.returncode == 2 and "does not exist" in p.stderr
+
+
+def test_sweep_writes_table_json_and_plot(tmp_path):
+    from avs_viz.config import RunConfig
+    from avs_viz.sweep import CONTROLLERS, run_sweep
+
+    base = RunConfig(duration=2.0).with_(vision="geometric")
+    doc = run_sweep(base, tmp_path, seeds=1, jobs=1, speeds=(150, 900))
+    for name in ("table1.md", "table1.json", "table1.png"):
+        assert (tmp_path / name).stat().st_size > 100
+    assert set(doc["table"]) == {c.key for c in CONTROLLERS}
+    md = (tmp_path / "table1.md").read_text()
+    assert "| 150 | 32.4 | 8.30 | 12.57 |" in md and "| 900 | 194.4 | 25.56 | fails |" in md
+    row = doc["table"]["projective12"]["rows"]["150"]
+    assert row["runs"] == 1 and row["mean"] is not None and row["mean"] > 0

@@ -1,0 +1,299 @@
+"""The live demo without a browser: life cycle, the GUI's request path, faults, loop rate.
+
+A websocket client speaking viser's protocol stands in for a browser where one is needed.
+"""
+
+import math
+import socket
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:  # run from a checkout without installing the package
+    sys.path.insert(0, str(ROOT))
+
+from avs_viz.config import RunConfig  # noqa: E402
+from avs_viz.viz import DemoApp, _filled, _wxyz  # noqa: E402
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _wait(pred, timeout: float = 5.0, step: float = 0.02):
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        v = pred()
+        if v:
+            return v
+        time.sleep(step)
+    return pred()
+
+
+def _run(**changes) -> RunConfig:
+    return RunConfig().with_(vision="geometric", **changes)
+
+
+@pytest.fixture(scope="module")
+def app():
+    """One app shared by the tests that only change live settings."""
+    a = DemoApp(_run(), port=_free_port(), light=True).start()
+    yield a
+    fault = a.stats()["fault"]
+    a.stop()
+    assert fault is None, f"the shared app faulted: {fault}"
+
+
+def _pose(handle) -> np.ndarray:
+    w, x, y, z = handle.wxyz
+    R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                  [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                  [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R, handle.position
+    return T
+
+
+# ---------------------------------------------------------------------------- helpers
+def test_quaternion_round_trip_and_gap_filling():
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        A = np.linalg.qr(rng.normal(size=(3, 3)))[0]
+        R = A * np.sign(np.linalg.det(A))
+        T = np.eye(4)
+        T[:3, :3] = R
+
+        class H:
+            wxyz, position = _wxyz(R), np.zeros(3)
+
+        np.testing.assert_allclose(_pose(H)[:3, :3], R, atol=1e-12)
+    y = np.array([np.nan, np.nan, 1.0, np.nan, 3.0, np.nan])
+    np.testing.assert_array_equal(_filled(y), [1.0, 1.0, 1.0, 1.0, 3.0, 3.0])
+    np.testing.assert_array_equal(_filled(np.full(3, np.nan)), np.zeros(3))
+
+
+# ---------------------------------------------------------------------------- life cycle
+def test_starts_on_the_port_and_frees_it_after_stop():
+    port = _free_port()
+    a = DemoApp(_run(), port=port, light=True).start()
+    try:
+        assert a.port == port and a.url == f"http://127.0.0.1:{port}"
+        assert _wait(lambda: a.stats()["ticks"] >= 5)
+        assert a.alive
+    finally:
+        a.stop()
+    assert not a.alive
+    with socket.socket() as s:  # the port is free again
+        s.bind(("127.0.0.1", port))
+
+
+def test_scene_shows_the_true_arm_and_camera_poses(app):
+    app.request("run", on=False)
+    assert _wait(lambda: not app.applied_settings()["running"])
+    time.sleep(0.1)  # the tick in flight, if any, has finished
+    w = app.sim.world
+    arm = app._arm
+    for name, T in zip(arm._moving, w.arm.frame_poses(w.q, arm._moving)):
+        np.testing.assert_allclose(_pose(arm.frames[name]), T, atol=1e-6)
+    # frustums hang below the flange joint's frame: their world pose is the true camera pose
+    T_joint = _pose(arm.frames[arm.joint_frame_of(w.arm, w.arm.spec.flange)])
+    for frustum, T_cam in zip(app._frustums, w.camera_poses()):
+        np.testing.assert_allclose(T_joint @ _pose(frustum), T_cam, atol=1e-6)
+    np.testing.assert_allclose(app._target_node.position, w.target_position(), atol=1e-6)
+    app.request("run", on=True)
+    assert _wait(lambda: app.applied_settings()["running"])
+
+
+# ---------------------------------------------------------------------------- GUI -> control thread
+def test_gui_values_reach_the_control_thread(app):
+    h = app.gui_handles
+    h["speed_mm_s"].value = 600.0  # as the browser does: triggers on_update, which only queues
+    h["mode"].value = "conventional"
+    h["gain"].value = 5.0
+    h["rho"].value = 0.95
+    h["path"].value = "circle"
+    h["noise_px"].value = 0.5
+    want = dict(speed_mm_s=600.0, mode="conventional", gain=5.0, rho=0.95, path="circle", noise_px=0.5)
+    assert _wait(lambda: all(app.applied_settings()[k] == v for k, v in want.items())), app.applied_settings()
+    cfg = app.sim.run_config
+    assert (cfg.world.speed_mm_s, cfg.controller.mode, cfg.controller.gain) == (600.0, "conventional", 5.0)
+    # and back through the queue path itself
+    app.request("set", mode="extended", speed_mm_s=150.0, path="line")
+    assert _wait(lambda: app.applied_settings()["mode"] == "extended" and app.applied_settings()["speed_mm_s"] == 150.0)
+    assert _wait(lambda: h["mode"].value == "extended" and h["speed_mm_s"].value == 150.0)  # the GUI shows it
+
+
+def test_pause_step_and_reset(app):
+    app.request("run", on=False)
+    assert _wait(lambda: not app.applied_settings()["running"])
+    time.sleep(0.15)
+    n0 = app.stats()["ticks"]
+    time.sleep(0.3)
+    assert app.stats()["ticks"] == n0, "ticks while paused"
+    app.gui_handles["step"].value = True  # a button assignment runs its on_click callbacks, as a click does
+    assert _wait(lambda: app.stats()["ticks"] == n0 + 1)
+    time.sleep(0.2)
+    assert app.stats()["ticks"] == n0 + 1
+    assert "paused" in app.status_text()
+    app.request("reset")
+    assert _wait(lambda: "re-initialised" in app.status_text())
+    assert app.sim.controller.phase == "explore" and app.sim.tick_count == 0
+    app.request("run", on=True)
+    assert _wait(lambda: app.stats()["ticks"] > n0 + 5)
+
+
+def test_compare_runs_the_other_mode_on_the_same_target(app):
+    app.gui_handles["compare"].value = True
+    assert _wait(lambda: app.applied_settings()["compare"])
+    s = app.applied_settings()
+    assert s["compare_mode"] != s["mode"]
+    assert app._ghost.visible
+    assert _wait(lambda: app.sim.tick_count > 40, 5)
+    app.request("run", on=False)
+    assert _wait(lambda: not app.applied_settings()["running"])
+    time.sleep(0.1)
+    a, b = app.sim, app.sim2
+    assert a.tick_count == b.tick_count
+    assert a.exploration_ticks == b.exploration_ticks > 0
+    np.testing.assert_array_equal(a.world.target_position(), b.world.target_position())
+    assert not np.allclose(a.world.q, b.world.q)  # two controllers, two arms
+    # a mode change keeps them opposite
+    app.request("set", mode="conventional")
+    assert _wait(lambda: app.applied_settings()["compare_mode"] == "extended")
+    app.request("set", mode="extended")
+    app.gui_handles["compare"].value = False
+    assert _wait(lambda: not app.applied_settings()["compare"])
+    assert app.sim2 is None and not app._ghost.visible
+    app.request("run", on=True)
+    n = app.stats()["ticks"]
+    assert _wait(lambda: app.stats()["ticks"] > n + 15)  # a few status refreshes without the second arm
+    assert app.stats()["fault"] is None, app.stats()["fault"]
+
+
+def test_a_model_needing_more_landmarks_is_rejected_with_a_notice():
+    a = DemoApp(_run(landmarks=4, calibration_marks=5, model="affine"), port=_free_port(), light=True).start()
+    try:
+        a.gui_handles["model"].value = "projective"  # needs 5 landmarks
+        assert _wait(lambda: "needs at least 5" in a.status_text()), a.status_text()
+        assert a.applied_settings()["model"] == "affine"
+        assert _wait(lambda: a.gui_handles["model"].value == "affine")  # the dropdown shows what runs
+        assert a.stats()["fault"] is None
+    finally:
+        a.stop()
+
+
+# ---------------------------------------------------------------------------- faults
+def test_a_fault_in_the_control_thread_is_shown_and_pauses_the_loop(monkeypatch, capsys):
+    a = DemoApp(_run(), port=_free_port(), light=True).start()
+    try:
+        assert _wait(lambda: a.stats()["ticks"] >= 3)
+
+        def broken_tick():
+            raise RuntimeError("injected fault")
+
+        # this app's simulation only (the class would also break the module's shared app)
+        monkeypatch.setattr(a.sim, "tick", broken_tick)
+        assert _wait(lambda: a.stats()["fault"] is not None)
+        assert "injected fault" in a.stats()["fault"]
+        text = a.status_text()
+        assert "FAULT" in text and "injected fault" in text
+        assert a.gui_handles["run"].label == "Start"
+        assert not a.applied_settings()["running"]
+        n = a.stats()["ticks"]
+        time.sleep(0.3)
+        assert a.alive and a.stats()["ticks"] == n  # paused, not dead
+        assert "injected fault" in capsys.readouterr().err
+        monkeypatch.undo()
+        a.request("run")  # Start retries
+        assert _wait(lambda: a.stats()["ticks"] > n + 3)
+        assert a.stats()["fault"] is None and "FAULT" not in a.status_text()
+    finally:
+        a.stop()
+
+
+# ---------------------------------------------------------------------------- rate with a client
+class _WsClient:
+    """A minimal viser client: connects, sends one camera message, reads everything."""
+
+    def __init__(self, port: int):
+        import msgspec
+        import viser
+        from viser._messages import ViewerCameraMessage
+        from websockets.sync.client import connect
+
+        self.ws = connect(f"ws://127.0.0.1:{port}", subprotocols=[f"viser-v{viser.__version__}"], max_size=None)
+        msg = ViewerCameraMessage(wxyz=(1.0, 0.0, 0.0, 0.0), position=(0.0, -3.0, 1.5), fov=1.0, near=0.01, far=100.0,
+                                  image_height=800, image_width=1280, look_at=(1.0, 0.0, 0.7),
+                                  up_direction=(0.0, 0.0, 1.0))
+        self.ws.send(msgspec.msgpack.encode(msg.as_serializable_dict()))
+        self.received = 0
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    def _read(self):
+        try:
+            for _ in self.ws:
+                self.received += 1
+        except Exception:
+            pass
+
+    def close(self):
+        self.ws.close()
+        self._thread.join(timeout=5)
+
+
+def test_loop_keeps_its_rate_with_a_client_connected():
+    a = DemoApp(_run(), port=_free_port(), light=True).start()
+    client = None
+    try:
+        client = _WsClient(a.port)
+        assert _wait(lambda: a.stats()["clients"] == 1, 5), "the websocket client was not registered"
+        time.sleep(0.5)
+        n0, t0 = a.stats()["ticks"], time.perf_counter()
+        time.sleep(2.0)
+        n1, t1 = a.stats()["ticks"], time.perf_counter()
+        rate = (n1 - n0) / (t1 - t0)
+        st = a.stats()
+        print(f"loop {rate:.1f} Hz with a client; {st['mean_tick_ms']:.2f} ms/tick "
+              f"(sim {st['mean_sim_ms']:.2f}, scene {st['mean_scene_ms']:.2f}); {client.received} messages received")
+        assert rate >= 25.0
+        assert st["rate_hz"] >= 25.0 and st["fault"] is None
+        assert client.received > 40  # websocket frames (viser batches messages): the updates keep reaching it
+        assert math.isfinite(st["mean_scene_ms"]) and st["mean_scene_ms"] < 15.0
+    finally:
+        if client is not None:
+            client.close()
+        a.stop()
+    # closing the client never stopped the loop before stop(); after it the port is free
+    with socket.socket() as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)  # the closed connection may sit in TIME_WAIT
+        s.bind(("127.0.0.1", a.port))
+
+
+def test_a_lost_target_is_shown_in_the_status_and_the_images(monkeypatch):
+    a = DemoApp(_run(), port=_free_port(), light=True).start()
+    try:
+        orig = a.sim.tick
+
+        def lost_tick():
+            rec = orig()
+            rec.target_ok = False  # as the tracker reports a lost target
+            return rec
+
+        monkeypatch.setattr(a.sim, "tick", lost_tick)
+        assert _wait(lambda: "TARGET LOST" in a.status_text()), a.status_text()
+        img = a._gui_img_left.image
+        assert _wait(lambda: a._gui_img_left.image is not img)  # the overlays were redrawn
+        im = a._gui_img_left.image.astype(int)  # RGB
+        lost_red = (im[..., 0] > 245) & (im[..., 1] < 70) & (im[..., 2] < 70)  # the "lost" box and text colour
+        assert lost_red.sum() > 50
+        assert a.stats()["fault"] is None
+    finally:
+        a.stop()
