@@ -346,10 +346,11 @@ class AVSController:
     #: ticks the target-motion estimate is kept without a VSTIF before it is dropped
     COAST_TICKS = 15
     #: landmark qualification: weight of the newest residual in each landmark's running
-    #: mean residual; a drift is a running mean above DRIFT_RATIO times the others' median
-    #: and above DRIFT_FLOOR_PX, on 3 of the last 6 ticks (at most a quarter are rejected)
+    #: mean residual; the landmark with the largest one, above DRIFT_FLOOR_PX, is a drifter
+    #: when a fit without it leaves it DRIFT_RATIO times the others' median residual, on 3 of
+    #: the last 6 ticks (at most a quarter of the landmarks are rejected)
     DRIFT_ALPHA = 0.3
-    DRIFT_RATIO = 4.5
+    DRIFT_RATIO = 4.0
     DRIFT_FLOOR_PX = 0.3
 
     @staticmethod
@@ -387,7 +388,6 @@ class AVSController:
         ref_k = rect.rectify(prev.landmarks_left[idx], prev.landmarks_right[idx])
         ref_k1 = rect.rectify(obs.landmarks_left[idx], obs.landmarks_right[idx])
         keep = np.ones(len(idx), dtype=bool)
-        dropped = np.zeros(len(idx), dtype=bool)
         try:
             while True:
                 tr = fit_transition(ref_k[keep], ref_k1[keep], model)
@@ -400,24 +400,34 @@ class AVSController:
                 if res[worst] <= gate:
                     break
                 keep[worst] = False
-                dropped[worst] = True
+        except ValueError:
+            return None
+        # qualification: a landmark whose residual keeps pointing the same way is moving,
+        # not a reference
+        signed = tr.apply(ref_k) - ref_k1  # (n, 3)
+        avg = self._resid_avg
+        avg[idx] = (1 - self.DRIFT_ALPHA) * avg[idx] + self.DRIFT_ALPHA * signed
+        # a drifter's running mean residual stands out; it also drags the fit (and so the
+        # others' residuals) along, so the worst suspect is judged by a fit without it
+        norms = np.linalg.norm(avg[idx], axis=1)
+        drifting = np.zeros(len(idx), dtype=bool)
+        worst = int(np.argmax(np.where(keep, norms, -np.inf)))
+        if norms[worst] > self.DRIFT_FLOOR_PX and keep.sum() > MIN_LANDMARKS[model] + 1:
+            without = keep.copy()
+            without[worst] = False
+            try:
+                tr2 = fit_transition(ref_k[without], ref_k1[without], model)
+                r2 = np.linalg.norm(tr2.apply(ref_k) - ref_k1, axis=1)
+                drifting[worst] = r2[worst] > max(self.DRIFT_FLOOR_PX, self.DRIFT_RATIO * float(np.median(r2[without])))
+            except ValueError:
+                pass
+            if drifting[worst]:
+                keep, tr, res = without, tr2, r2
+        try:
             o_k = rect.rectify(prev.x_o[None, :2], prev.x_o[None, 2:])
             pts = rect.unrectify(np.vstack([tr.apply(o_k), o_k]))
         except ValueError:
             return None
-        # qualification: a landmark whose residual keeps pointing the same way is moving,
-        # not a reference; so is one that keeps failing the gate
-        signed = tr.apply(ref_k) - ref_k1  # (n, 3)
-        avg = self._resid_avg
-        avg[idx] = (1 - self.DRIFT_ALPHA) * avg[idx] + self.DRIFT_ALPHA * signed
-        # a drifter's running mean residual stands out from the other landmarks' (whose mean
-        # residuals are noise); it also biases the fit, so only the worst one is suspected
-        norms = np.linalg.norm(avg[idx], axis=1)
-        drifting = np.zeros(len(idx), dtype=bool)
-        if len(idx) > MIN_LANDMARKS["paper"]:
-            worst = int(np.argmax(norms))
-            others = np.delete(norms, worst)
-            drifting[worst] = norms[worst] > max(self.DRIFT_FLOOR_PX, self.DRIFT_RATIO * float(np.median(others)))
         self._strikes = np.roll(self._strikes, 1, axis=1)
         self._strikes[:, 0] = False
         self._strikes[idx[drifting], 0] = True
@@ -425,6 +435,9 @@ class AVSController:
         # at most a quarter of the landmarks are ever given up as drifting
         if newly.any() and (self.rejected | newly).sum() <= max(1, len(self.rejected) // 4):
             self.rejected |= newly
+            # the others' running residuals were measured against fits the drifter dragged
+            self._resid_avg[:] = 0.0
+            self._strikes[:] = False
         status.landmarks_used = int(keep.sum())
         status.inliers = np.zeros(len(usable), dtype=bool)
         status.inliers[idx[keep]] = True

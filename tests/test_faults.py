@@ -1,0 +1,105 @@
+"""Faults never crash the loop or move the arm wildly, and tracking recovers after them."""
+
+import numpy as np
+import pytest
+
+from avs_viz.config import ControllerConfig, RunConfig
+from avs_viz.control import AVSController, JointLimits, Observation
+from avs_viz.errors import RectificationError
+from avs_viz.faults import FAULTS, run_fault
+
+
+def _base(vision="geometric", **kw):
+    return RunConfig(duration=8.0, seed=kw.pop("seed", 0)).with_(vision=vision, speed_mm_s=300.0, **kw)
+
+
+def _check_arm(rep):
+    assert rep.finite and rep.within_limits
+    assert rep.max_speed_frac <= 1.0 + 1e-9  # never above a joint's velocity limit
+
+
+@pytest.mark.parametrize("fault", FAULTS[:3], ids=lambda f: f.name)
+def test_occlusions_are_reported_and_tracking_recovers(fault):
+    rep, sim = run_fault(fault, _base())
+    _check_arm(rep)
+    assert rep.notices, "the user must be told what happened"
+    assert rep.recovery_s is not None and rep.recovery_s < 1.5
+    assert rep.baseline_px < 3.0
+
+
+def test_target_occlusion_in_rendered_images_recovers():
+    rep, sim = run_fault(FAULTS[0], _base("render"))
+    _check_arm(rep)
+    assert any("target lost" in n for n in rep.notices)
+    assert rep.recovery_s is not None and rep.recovery_s < 1.5
+    # while the target is hidden the arm slows to a stop instead of chasing a stale position
+    t0 = sim.exploration_ticks * sim.dt
+    hidden = [r for r in sim.records if r.phase == "track" and 3.3 <= r.t - t0 < 3.9]
+    assert hidden and all(not r.target_ok for r in hidden)
+    assert max(np.abs(r.u).max() for r in hidden) < 0.05
+
+
+@pytest.mark.parametrize("vision, seed", [("render", 0), ("render", 1), ("geometric", 1)])
+def test_a_moving_landmark_is_rejected_within_a_few_ticks(vision, seed):
+    rep, sim = run_fault(FAULTS[3], _base(vision, seed=seed))
+    _check_arm(rep)
+    assert rep.rejected == [3]
+    assert rep.rejected_after_s is not None and rep.rejected_after_s <= 15 * sim.dt
+    assert any("rejected" in n for n in rep.notices)
+    assert sim.stats.err.mean < 5.0
+
+
+def _controller():
+    limits = JointLimits(-np.ones(7) * 2.5, np.ones(7) * 2.5, np.ones(7) * 2.0)
+    return AVSController(ControllerConfig(), limits, (640, 480))
+
+
+def test_degenerate_calibration_is_reported_not_used():
+    c = _controller()
+    rng = np.random.default_rng(0)
+    pts = rng.uniform(50, 420, (10, 2))
+    with pytest.raises(RectificationError):
+        c.calibrate(pts, pts + [5.0, 0.0])  # a pure shift: one homography explains all, F undetermined
+    assert c.rectifier is None
+
+
+def test_non_finite_observations_never_produce_a_non_finite_command():
+    """Calibrate on a synthetic rig, then feed garbage: commands stay finite and bounded."""
+    rng = np.random.default_rng(1)
+    P = np.c_[rng.uniform(-0.6, 0.6, 20), rng.uniform(-0.4, 0.4, 20), rng.uniform(1.2, 1.8, 20)]
+
+    def proj(P, dx):
+        return np.c_[324 * (P[:, 0] - dx) / P[:, 2] + 320, 324 * P[:, 1] / P[:, 2] + 240]
+
+    c = _controller()
+    c.calibrate(proj(P, -0.05), proj(P, 0.05))
+    L = 12
+    for k in range(200):
+        bad = k % 3 == 0
+        lm_l, lm_r = proj(P[:L], -0.05), proj(P[:L], 0.05)
+        if bad:
+            lm_l[rng.integers(L)] = np.nan
+            lm_r[rng.integers(L)] = np.inf
+        obs = Observation(t=k / 30, theta=rng.normal(0, 0.01, 7), target_left=np.array([320.0, 240.0]) + rng.normal(0, 50, 2),
+                          target_right=np.array([np.nan if bad else 320.0, 240.0]), target_ok=not bad or k % 2 == 0,
+                          landmarks_left=lm_l, landmarks_right=lm_r, landmarks_ok=np.ones(L, dtype=bool))
+        u = c.step(obs)
+        assert u.shape == (7,) and np.isfinite(u).all()
+        assert np.all(np.abs(u) <= 2.0 * c.config.u_max + 1e-12)
+
+
+def test_soak_keeps_no_per_tick_records_and_flat_memory():
+    """Long runs keep running statistics only (shortened here; the README reports an hour)."""
+    from avs_viz.sim import Simulation
+
+    run = RunConfig(duration=700.0).with_(vision="geometric", speed_mm_s=300.0)
+    sim = Simulation(run)
+    assert not sim.keep_records
+    while not sim.tracking:
+        sim.tick()
+    for _ in range(3000):
+        sim.tick()
+    r = sim.summary(1.0)
+    assert sim.records == [] and r.steps == 3000
+    assert r.rss_mb_end - r.rss_mb_start < 30.0
+    assert np.isfinite(r.mean_error_px) and r.mean_error_px < 5.0
