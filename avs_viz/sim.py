@@ -317,7 +317,7 @@ class Simulation:
         jacobian_every: compute the true Jacobian (for the metric) every this many ticks.
     """
 
-    def __init__(self, run: RunConfig, jacobian_every: int = 3):
+    def __init__(self, run: RunConfig, jacobian_every: int = 1):
         self.run_config = run
         seeds = np.random.SeedSequence(run.seed).spawn(3)
         self.world = World(run.world, np.random.default_rng(seeds[0]), dt=run.controller.dt)

@@ -229,14 +229,33 @@ class World:
         uv_l, _, uv_r, _ = self.rig.project(T, p_t[None])
         return np.concatenate([uv_l[0], uv_r[0]])
 
-    def true_jacobian(self, eps: float = 1e-6) -> np.ndarray:
-        """True image Jacobian ``dx_o/dtheta`` with the target held still (central differences), (4, n)."""
-        p_t = self.target_position()
+    def true_jacobian(self) -> np.ndarray:
+        """True image Jacobian ``dx_o/dtheta`` with the target held still, (4, n) [px/rad].
+
+        Analytic: with the flange's world-aligned Jacobian ``(v, w)`` (origin ``o``), a
+        still point ``p`` moves in camera frame as ``dp_c = -R_c^T (v + w x (p - o))``,
+        and ``u = f x/z + c_x`` gives ``du = f (dx z - x dz) / z^2`` (likewise ``v``).
+        """
+        pin = self.arm.pin
+        arm = self.arm
+        q = self.q
+        pin.forwardKinematics(arm.model, arm.data, q)
+        pin.updateFramePlacement(arm.model, arm.data, arm.flange_id)
+        Jf = pin.computeFrameJacobian(arm.model, arm.data, q, arm.flange_id, pin.LOCAL_WORLD_ALIGNED)  # (6, n)
+        Rb = arm.T_world_base[:3, :3]
+        v, w = Rb @ Jf[:3], Rb @ Jf[3:]
+        o = arm.T_world_base[:3, :3] @ arm.data.oMf[arm.flange_id].translation + arm.T_world_base[:3, 3]
+        p = self.target_position()
+        dp_world = v + np.cross(w.T, p - o).T  # (3, n): velocity of a point fixed to the flange at p
+        f = self.camera.f
         J = np.zeros((4, self.n_joints))
-        for j in range(self.n_joints):
-            dq = np.zeros(self.n_joints)
-            dq[j] = eps
-            J[:, j] = (self.true_feature(self.q + dq, p_t) - self.true_feature(self.q - dq, p_t)) / (2 * eps)
+        for row, T_wc in zip((0, 2), self.camera_poses()):
+            R = T_wc[:3, :3]
+            pc = R.T @ (p - T_wc[:3, 3])
+            dpc = -R.T @ dp_world  # (3, n)
+            x, y, z = pc
+            J[row] = f * (dpc[0] * z - x * dpc[2]) / z**2
+            J[row + 1] = f * (dpc[1] * z - y * dpc[2]) / z**2
         return J
 
     # ------------------------------------------------------------------ rendering

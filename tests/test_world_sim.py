@@ -83,8 +83,11 @@ def test_projected_speed_matches_the_papers_calibration():
 
 def test_true_jacobian_matches_a_forward_difference():
     w = World(WorldConfig(), np.random.default_rng(1))
-    J = w.true_jacobian()
     rng = np.random.default_rng(2)
+    for _ in range(10):  # away from the start pose, with the target off-centre
+        w.step(rng.normal(0, 0.3, w.n_joints))
+    w.path_distance = 0.2
+    J = w.true_jacobian()
     dq = rng.normal(0, 1e-5, w.n_joints)
     x0 = w.true_feature()
     x1 = w.true_feature(w.q + dq)
