@@ -339,6 +339,7 @@ class Simulation:
         #: keep every TickRecord (scripts, plots); long runs keep running statistics only
         self.keep_records = run.duration <= 600
         self.stats = RunStats()
+        self.last_observation: Observation | None = None
         self._rss_start = _rss_mb()
 
     @property
@@ -355,10 +356,13 @@ class Simulation:
         return self.world.t - self.exploration_ticks * self.dt
 
     def observe(self) -> Observation:
+        """What the controller gets this tick; also kept as ``last_observation`` (for display)."""
         m = self.vision.measure()
-        return Observation(t=self.world.t, theta=self.world.q.copy(), target_left=m.target_left,
-                           target_right=m.target_right, target_ok=m.target_ok, landmarks_left=m.landmarks_left,
-                           landmarks_right=m.landmarks_right, landmarks_ok=m.landmarks_ok)
+        obs = Observation(t=self.world.t, theta=self.world.q.copy(), target_left=m.target_left,
+                          target_right=m.target_right, target_ok=m.target_ok, landmarks_left=m.landmarks_left,
+                          landmarks_right=m.landmarks_right, landmarks_ok=m.landmarks_ok)
+        self.last_observation = obs
+        return obs
 
     #: Settings that :meth:`apply` changes on a running simulation.
     LIVE_SETTINGS = ("speed_mm_s", "noise_px", "path", "mode", "model", "gain", "rho", "latency_ticks")

@@ -236,7 +236,6 @@ class DemoApp:
         self._rays = False
         self._fault: str | None = None
         self._notice, self._notice_until = "", 0.0
-        self._last_meas: dict[int, Any] = {}
         n_hist = int(round(PLOT_WINDOW_S / self.dt))
         self._hist: deque = deque(maxlen=n_hist)
         self._trail: deque = deque(maxlen=max(int(round(TRAIL_S / self.dt)), 2))
@@ -336,23 +335,12 @@ class DemoApp:
     def _make_sim(self, run: RunConfig) -> Simulation:
         sim = Simulation(run)
         sim.keep_records = False  # the demo keeps its own bounded history
-        vision = sim.vision
-        measure = vision.measure
-        key = id(sim)
-
-        def recording_measure():  # the last measurement, for the image overlays (landmarks)
-            m = measure()
-            self._last_meas[key] = m
-            return m
-
-        vision.measure = recording_measure
         return sim
 
     def _reset(self, compare: bool) -> None:
         """Rebuild the simulation(s) from the current settings, as a restart would (a fresh
         Jacobian estimate, exploring again); with ``compare`` a second one in the other mode."""
         run = self.sim.run_config
-        self._last_meas.clear()
         self.sim = self._make_sim(run)
         self.sim2 = self._make_sim(run.with_(mode=_other_mode(run.controller.mode))) if compare else None
         self._hist.clear()
@@ -656,7 +644,7 @@ class DemoApp:
         # desired point x_od: green cross
         x_od = ctrl.x_od
         cv2.drawMarker(out, pt(x_od[i:i + 2]), (60, 220, 60), cv2.MARKER_CROSS, 18, 1, cv2.LINE_AA)
-        m = self._last_meas.get(id(self.sim))
+        m = self.sim.last_observation
         if m is not None:  # tracked landmarks (measured): cyan circles, lost ones grey
             uv_all = m.landmarks_left if side == 0 else m.landmarks_right
             for uv, ok in zip(uv_all, m.landmarks_ok):

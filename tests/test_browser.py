@@ -6,7 +6,6 @@ Uses the Debian ``/usr/bin/chromium`` with the launch recipe of ENVIRONMENT.md (
 so the app uses its light scene.
 """
 
-import socket
 import sys
 import time
 from pathlib import Path
@@ -24,21 +23,8 @@ LAUNCH_ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", 
 
 pytestmark = pytest.mark.browser
 
+from _util import free_port, wait_until  # noqa: E402
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _wait(pred, timeout: float, step: float = 0.1):
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(step)
-    return pred()
 
 
 @pytest.fixture(scope="module")
@@ -58,7 +44,7 @@ def app():
     from avs_viz.viz import DemoApp
 
     run = RunConfig().with_(vision="geometric", speed_mm_s=150.0, mode="extended")
-    a = DemoApp(run, port=_free_port(), light=True).start()
+    a = DemoApp(run, port=free_port(), light=True).start()
     yield a
     a.stop()
 
@@ -82,7 +68,7 @@ def test_page_drives_the_control_thread_and_renders(app, sync_playwright, tmp_pa
             page.goto(app.url)
             page.wait_for_selector("canvas", timeout=30_000)
             page.get_by_text("Speed [mm/s]").wait_for(timeout=30_000)
-            assert _wait(lambda: app.stats()["clients"] >= 1, 20), "the page never registered as a client"
+            assert wait_until(lambda: app.stats()["clients"] >= 1, 20), "the page never registered as a client"
 
             # mode dropdown: open it and pick the other option
             page.get_by_label("Mode", exact=True).click()
@@ -93,7 +79,7 @@ def test_page_drives_the_control_thread_and_renders(app, sync_playwright, tmp_pa
             box.fill("600")
             box.press("Enter")
 
-            got = _wait(lambda: (s := app.applied_settings())["mode"] == "conventional" and s["speed_mm_s"] == 600.0, 20)
+            got = wait_until(lambda: (s := app.applied_settings())["mode"] == "conventional" and s["speed_mm_s"] == 600.0, 20)
             s = app.applied_settings()
             assert got, f"the control thread did not pick up the page's changes: {s}"
             assert app.gui_handles["mode"].value == "conventional"

@@ -20,21 +20,8 @@ if str(ROOT) not in sys.path:  # run from a checkout without installing the pack
 from avs_viz.config import RunConfig  # noqa: E402
 from avs_viz.viz import DemoApp, _filled, _wxyz  # noqa: E402
 
+from _util import free_port, wait_until  # noqa: E402
 
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
-def _wait(pred, timeout: float = 5.0, step: float = 0.02):
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end:
-        v = pred()
-        if v:
-            return v
-        time.sleep(step)
-    return pred()
 
 
 def _run(**changes) -> RunConfig:
@@ -44,7 +31,7 @@ def _run(**changes) -> RunConfig:
 @pytest.fixture(scope="module")
 def app():
     """One app shared by the tests that only change live settings."""
-    a = DemoApp(_run(), port=_free_port(), light=True).start()
+    a = DemoApp(_run(), port=free_port(), light=True).start()
     yield a
     fault = a.stats()["fault"]
     a.stop()
@@ -81,11 +68,11 @@ def test_quaternion_round_trip_and_gap_filling():
 
 # ---------------------------------------------------------------------------- life cycle
 def test_starts_on_the_port_and_frees_it_after_stop():
-    port = _free_port()
+    port = free_port()
     a = DemoApp(_run(), port=port, light=True).start()
     try:
         assert a.port == port and a.url == f"http://127.0.0.1:{port}"
-        assert _wait(lambda: a.stats()["ticks"] >= 5)
+        assert wait_until(lambda: a.stats()["ticks"] >= 5)
         assert a.alive
     finally:
         a.stop()
@@ -96,7 +83,7 @@ def test_starts_on_the_port_and_frees_it_after_stop():
 
 def test_scene_shows_the_true_arm_and_camera_poses(app):
     app.request("run", on=False)
-    assert _wait(lambda: not app.applied_settings()["running"])
+    assert wait_until(lambda: not app.applied_settings()["running"])
     time.sleep(0.1)  # the tick in flight, if any, has finished
     w = app.sim.world
     arm = app._arm
@@ -108,7 +95,7 @@ def test_scene_shows_the_true_arm_and_camera_poses(app):
         np.testing.assert_allclose(T_joint @ _pose(frustum), T_cam, atol=1e-6)
     np.testing.assert_allclose(app._target_node.position, w.target_position(), atol=1e-6)
     app.request("run", on=True)
-    assert _wait(lambda: app.applied_settings()["running"])
+    assert wait_until(lambda: app.applied_settings()["running"])
 
 
 # ---------------------------------------------------------------------------- GUI -> control thread
@@ -121,43 +108,43 @@ def test_gui_values_reach_the_control_thread(app):
     h["path"].value = "circle"
     h["noise_px"].value = 0.5
     want = dict(speed_mm_s=600.0, mode="conventional", gain=5.0, rho=0.95, path="circle", noise_px=0.5)
-    assert _wait(lambda: all(app.applied_settings()[k] == v for k, v in want.items())), app.applied_settings()
+    assert wait_until(lambda: all(app.applied_settings()[k] == v for k, v in want.items())), app.applied_settings()
     cfg = app.sim.run_config
     assert (cfg.world.speed_mm_s, cfg.controller.mode, cfg.controller.gain) == (600.0, "conventional", 5.0)
     # and back through the queue path itself
     app.request("set", mode="extended", speed_mm_s=150.0, path="line")
-    assert _wait(lambda: app.applied_settings()["mode"] == "extended" and app.applied_settings()["speed_mm_s"] == 150.0)
-    assert _wait(lambda: h["mode"].value == "extended" and h["speed_mm_s"].value == 150.0)  # the GUI shows it
+    assert wait_until(lambda: app.applied_settings()["mode"] == "extended" and app.applied_settings()["speed_mm_s"] == 150.0)
+    assert wait_until(lambda: h["mode"].value == "extended" and h["speed_mm_s"].value == 150.0)  # the GUI shows it
 
 
 def test_pause_step_and_reset(app):
     app.request("run", on=False)
-    assert _wait(lambda: not app.applied_settings()["running"])
+    assert wait_until(lambda: not app.applied_settings()["running"])
     time.sleep(0.15)
     n0 = app.stats()["ticks"]
     time.sleep(0.3)
     assert app.stats()["ticks"] == n0, "ticks while paused"
     app.gui_handles["step"].value = True  # a button assignment runs its on_click callbacks, as a click does
-    assert _wait(lambda: app.stats()["ticks"] == n0 + 1)
+    assert wait_until(lambda: app.stats()["ticks"] == n0 + 1)
     time.sleep(0.2)
     assert app.stats()["ticks"] == n0 + 1
     assert "paused" in app.status_text()
     app.request("reset")
-    assert _wait(lambda: "re-initialised" in app.status_text())
+    assert wait_until(lambda: "re-initialised" in app.status_text())
     assert app.sim.controller.phase == "explore" and app.sim.tick_count == 0
     app.request("run", on=True)
-    assert _wait(lambda: app.stats()["ticks"] > n0 + 5)
+    assert wait_until(lambda: app.stats()["ticks"] > n0 + 5)
 
 
 def test_compare_runs_the_other_mode_on_the_same_target(app):
     app.gui_handles["compare"].value = True
-    assert _wait(lambda: app.applied_settings()["compare"])
+    assert wait_until(lambda: app.applied_settings()["compare"])
     s = app.applied_settings()
     assert s["compare_mode"] != s["mode"]
     assert app._ghost.visible
-    assert _wait(lambda: app.sim.tick_count > 40, 5)
+    assert wait_until(lambda: app.sim.tick_count > 40, 5)
     app.request("run", on=False)
-    assert _wait(lambda: not app.applied_settings()["running"])
+    assert wait_until(lambda: not app.applied_settings()["running"])
     time.sleep(0.1)
     a, b = app.sim, app.sim2
     assert a.tick_count == b.tick_count
@@ -166,24 +153,24 @@ def test_compare_runs_the_other_mode_on_the_same_target(app):
     assert not np.allclose(a.world.q, b.world.q)  # two controllers, two arms
     # a mode change keeps them opposite
     app.request("set", mode="conventional")
-    assert _wait(lambda: app.applied_settings()["compare_mode"] == "extended")
+    assert wait_until(lambda: app.applied_settings()["compare_mode"] == "extended")
     app.request("set", mode="extended")
     app.gui_handles["compare"].value = False
-    assert _wait(lambda: not app.applied_settings()["compare"])
+    assert wait_until(lambda: not app.applied_settings()["compare"])
     assert app.sim2 is None and not app._ghost.visible
     app.request("run", on=True)
     n = app.stats()["ticks"]
-    assert _wait(lambda: app.stats()["ticks"] > n + 15)  # a few status refreshes without the second arm
+    assert wait_until(lambda: app.stats()["ticks"] > n + 15)  # a few status refreshes without the second arm
     assert app.stats()["fault"] is None, app.stats()["fault"]
 
 
 def test_a_model_needing_more_landmarks_is_rejected_with_a_notice():
-    a = DemoApp(_run(landmarks=4, calibration_marks=5, model="affine"), port=_free_port(), light=True).start()
+    a = DemoApp(_run(landmarks=4, calibration_marks=5, model="affine"), port=free_port(), light=True).start()
     try:
         a.gui_handles["model"].value = "projective"  # needs 5 landmarks
-        assert _wait(lambda: "needs at least 5" in a.status_text()), a.status_text()
+        assert wait_until(lambda: "needs at least 5" in a.status_text()), a.status_text()
         assert a.applied_settings()["model"] == "affine"
-        assert _wait(lambda: a.gui_handles["model"].value == "affine")  # the dropdown shows what runs
+        assert wait_until(lambda: a.gui_handles["model"].value == "affine")  # the dropdown shows what runs
         assert a.stats()["fault"] is None
     finally:
         a.stop()
@@ -191,16 +178,16 @@ def test_a_model_needing_more_landmarks_is_rejected_with_a_notice():
 
 # ---------------------------------------------------------------------------- faults
 def test_a_fault_in_the_control_thread_is_shown_and_pauses_the_loop(monkeypatch, capsys):
-    a = DemoApp(_run(), port=_free_port(), light=True).start()
+    a = DemoApp(_run(), port=free_port(), light=True).start()
     try:
-        assert _wait(lambda: a.stats()["ticks"] >= 3)
+        assert wait_until(lambda: a.stats()["ticks"] >= 3)
 
         def broken_tick():
             raise RuntimeError("injected fault")
 
         # this app's simulation only (the class would also break the module's shared app)
         monkeypatch.setattr(a.sim, "tick", broken_tick)
-        assert _wait(lambda: a.stats()["fault"] is not None)
+        assert wait_until(lambda: a.stats()["fault"] is not None)
         assert "injected fault" in a.stats()["fault"]
         text = a.status_text()
         assert "FAULT" in text and "injected fault" in text
@@ -212,7 +199,7 @@ def test_a_fault_in_the_control_thread_is_shown_and_pauses_the_loop(monkeypatch,
         assert "injected fault" in capsys.readouterr().err
         monkeypatch.undo()
         a.request("run")  # Start retries
-        assert _wait(lambda: a.stats()["ticks"] > n + 3)
+        assert wait_until(lambda: a.stats()["ticks"] > n + 3)
         assert a.stats()["fault"] is None and "FAULT" not in a.status_text()
     finally:
         a.stop()
@@ -250,11 +237,11 @@ class _WsClient:
 
 
 def test_loop_keeps_its_rate_with_a_client_connected():
-    a = DemoApp(_run(), port=_free_port(), light=True).start()
+    a = DemoApp(_run(), port=free_port(), light=True).start()
     client = None
     try:
         client = _WsClient(a.port)
-        assert _wait(lambda: a.stats()["clients"] == 1, 5), "the websocket client was not registered"
+        assert wait_until(lambda: a.stats()["clients"] == 1, 5), "the websocket client was not registered"
         time.sleep(0.5)
         n0, t0 = a.stats()["ticks"], time.perf_counter()
         time.sleep(2.0)
@@ -278,7 +265,7 @@ def test_loop_keeps_its_rate_with_a_client_connected():
 
 
 def test_a_lost_target_is_shown_in_the_status_and_the_images(monkeypatch):
-    a = DemoApp(_run(), port=_free_port(), light=True).start()
+    a = DemoApp(_run(), port=free_port(), light=True).start()
     try:
         orig = a.sim.tick
 
@@ -288,9 +275,9 @@ def test_a_lost_target_is_shown_in_the_status_and_the_images(monkeypatch):
             return rec
 
         monkeypatch.setattr(a.sim, "tick", lost_tick)
-        assert _wait(lambda: "TARGET LOST" in a.status_text()), a.status_text()
+        assert wait_until(lambda: "TARGET LOST" in a.status_text()), a.status_text()
         img = a._gui_img_left.image
-        assert _wait(lambda: a._gui_img_left.image is not img)  # the overlays were redrawn
+        assert wait_until(lambda: a._gui_img_left.image is not img)  # the overlays were redrawn
         im = a._gui_img_left.image.astype(int)  # RGB
         lost_red = (im[..., 0] > 245) & (im[..., 1] < 70) & (im[..., 2] < 70)  # the "lost" box and text colour
         assert lost_red.sum() > 50
