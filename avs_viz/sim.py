@@ -76,13 +76,18 @@ class GeometricVision:
 
 
 class _StereoFeatureTracker:
-    """Template trackers of one camera: a tight search and a wide one that re-acquires.
+    """Template trackers of one camera: a tight search, a wide one and a whole-image one.
 
     Prediction for the next image: landmarks move with the median image motion of the
     landmarks found (they are all stationary, so one camera motion moves them together);
     the target with its own last motion. A lost feature is carried along with that median
-    motion and searched in a window three times as wide until it is found again.
+    motion and searched in a window three times as wide. Once features have been gone for
+    a while, one of them per tick (in turn) is searched in the whole image; a landmark
+    found that way shows where the camera has gone, so the other lost landmarks' searches
+    move by the same offset.
     """
+
+    FULL_SEARCH_AFTER = 5  # ticks lost before whole-image searches start
 
     def __init__(self, gray: np.ndarray, uv0: np.ndarray, search_radius: int = 30):
         from .tracker import TemplateTracker
@@ -90,15 +95,15 @@ class _StereoFeatureTracker:
         self.near = TemplateTracker(search_radius=search_radius)
         # re-acquisition searches more of the image, so it asks for a closer match
         self.wide = TemplateTracker(search_radius=3 * search_radius, min_score=0.85)
-        self.full = TemplateTracker(search_radius=max(gray.shape), min_score=0.85)  # whole image, target only
-        self.near.init(gray, uv0)
-        self.wide.init(gray, uv0)
-        self.full.init(gray, uv0[:1])
+        self.full = TemplateTracker(search_radius=max(gray.shape), min_score=0.85)
+        for t in (self.near, self.wide, self.full):
+            t.init(gray, uv0)
         self.lost_ticks = np.zeros(len(uv0), dtype=int)
         self.uv = np.asarray(uv0, dtype=float).copy()  # (N, 2) last estimate
         self.ok = np.ones(len(uv0), dtype=bool)
         self.pred = self.uv.copy()
         self.score = np.ones(len(uv0))
+        self._turn = 0
 
     def track(self, gray: np.ndarray):
         res = self.near.track(gray, self.pred)
@@ -109,12 +114,21 @@ class _StereoFeatureTracker:
             wide = self.wide.track(gray, pred)
             take = lost & wide.ok
             uv[take], ok[take], score[take] = wide.uv[take], True, wide.score[take]
-            if not ok[0] and self.lost_ticks[0] >= 5 and self.lost_ticks[0] % 3 == 0:
-                # the target has been gone a while: look for it in the whole image
+            long_lost = np.flatnonzero(~ok & (self.lost_ticks >= self.FULL_SEARCH_AFTER))
+            if long_lost.size:
+                i = int(long_lost[self._turn % long_lost.size])
+                self._turn += 1
                 h, w = gray.shape
-                full = self.full.track(gray, np.array([[w / 2.0, h / 2.0]]))
-                if full.ok[0]:
-                    uv[0], ok[0], score[0] = full.uv[0], True, full.score[0]
+                query = np.full((len(uv), 2), np.nan)
+                query[i] = (w / 2.0, h / 2.0)
+                full = self.full.track(gray, query)
+                if full.ok[i]:
+                    uv[i], ok[i], score[i] = full.uv[i], True, full.score[i]
+                    if i > 0:  # a landmark: the others lost moved with it
+                        offset = full.uv[i] - self.pred[i]
+                        others = ~ok
+                        others[0] = False
+                        self.pred[others] += offset
         self.lost_ticks = np.where(ok, 0, self.lost_ticks + 1)
         uv = np.where(ok[:, None], uv, self.pred)
         both = ok & self.ok

@@ -39,6 +39,15 @@ def test_target_occlusion_in_rendered_images_recovers():
     assert max(np.abs(r.u).max() for r in hidden) < 0.05
 
 
+def test_landmarks_lost_for_2_s_in_rendered_images_are_found_again():
+    """The camera moves ~100 px while they are hidden: whole-image search brings them back."""
+    rep, sim = run_fault(FAULTS[1], _base("render"))
+    _check_arm(rep)
+    assert rep.recovery_s is not None and rep.recovery_s < 1.5
+    assert sim.vision.left.ok.all() and sim.vision.right.ok.all()
+    assert sim.controller.status.landmarks_used == 12
+
+
 @pytest.mark.parametrize("vision, seed", [("render", 0), ("render", 1), ("geometric", 1)])
 def test_a_moving_landmark_is_rejected_within_a_few_ticks(vision, seed):
     rep, sim = run_fault(FAULTS[3], _base(vision, seed=seed))
