@@ -26,10 +26,37 @@ def make_T(R: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 def inv_T(T: np.ndarray) -> np.ndarray:
     R, t = T[:3, :3], T[:3, 3]
-    Ti = np.eye(4)
+    Ti = np.empty((4, 4))
     Ti[:3, :3] = R.T
     Ti[:3, 3] = -R.T @ t
+    Ti[3] = _LAST_ROW
     return Ti
+
+
+_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+_LAST_ROW.setflags(write=False)
+
+
+def _project_points(fcc: tuple, T_world_cam: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:meth:`PinholeCamera.project` for float (N, 3) points, ``fcc = (f, cx, cy, [cx, cy])``.
+
+    The same arithmetic (bit for bit) as ``inv_T`` followed by ``K``: ``p_c = p R_cw^T +
+    t_cw``, ``u = f x / z + c_x``, with a third of the small numpy calls (it runs several
+    times a tick). ``R_cw`` is laid out as in ``inv_T``: numpy's vector-matrix product for N = 1
+    rounds differently for a differently strided matrix.
+    """
+    R = T_world_cam[:3, :3]
+    cw = np.empty((3, 4))
+    cw[:, :3] = R.T
+    cw[:, 3] = -R.T @ T_world_cam[:3, 3]
+    pc = p @ cw[:, :3].T
+    pc += cw[:, 3]
+    f, c = fcc[0], fcc[3]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uv = np.multiply(pc[:, :2], f)
+        uv /= pc[:, 2:]
+    uv += c
+    return uv, pc[:, 2]
 
 
 @dataclass(frozen=True)
@@ -48,11 +75,17 @@ class PinholeCamera:
     cx: float | None = None
     cy: float | None = None
 
-    @property
-    def K(self) -> np.ndarray:  # (3, 3)
+    def __post_init__(self) -> None:
         cx = self.width / 2.0 if self.cx is None else self.cx
         cy = self.height / 2.0 if self.cy is None else self.cy
-        return np.array([[self.f, 0.0, cx], [0.0, self.f, cy], [0.0, 0.0, 1.0]])
+        c = np.array([cx, cy], dtype=float)
+        c.setflags(write=False)
+        object.__setattr__(self, "_fcc", (float(self.f), float(cx), float(cy), c))  # not a field
+
+    @property
+    def K(self) -> np.ndarray:  # (3, 3), a new array each time
+        f, cx, cy, _ = self._fcc
+        return np.array([[f, 0.0, cx], [0.0, f, cy], [0.0, 0.0, 1.0]])
 
     @property
     def fov_y(self) -> float:
@@ -70,14 +103,7 @@ class PinholeCamera:
             ``(uv, z)``: pixel coordinates (N, 2) and depth along the optical axis (N,) [m].
         """
         p = np.atleast_2d(np.asarray(p_world, dtype=float))
-        T_cam_world = inv_T(T_world_cam)
-        pc = p @ T_cam_world[:3, :3].T + T_cam_world[:3, 3]
-        z = pc[:, 2]
-        K = self.K
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = K[0, 0] * pc[:, 0] / z + K[0, 2]
-            v = K[1, 1] * pc[:, 1] / z + K[1, 2]
-        return np.stack([u, v], axis=1), z
+        return _project_points(self._fcc, np.asarray(T_world_cam, dtype=float), p)
 
     def in_image(self, uv: np.ndarray, z: np.ndarray, margin: float = 0.0) -> np.ndarray:
         """Mask of points in front of the camera and inside the image by ``margin`` [px]."""
@@ -108,6 +134,13 @@ class StereoRig:
     baseline: float = 0.1
     vergence_distance: float = 1.5
 
+    def __post_init__(self) -> None:
+        # the rig is rigid: its camera poses are built once (read-only; the properties copy)
+        for name, sign in (("_T_rig_cam_left", 1.0), ("_T_rig_cam_right", -1.0)):
+            T = make_T(rot_y(sign * self.toe_in), np.array([-sign * self.baseline / 2.0, 0.0, 0.0]))
+            T.setflags(write=False)
+            object.__setattr__(self, name, T)  # not fields
+
     @property
     def toe_in(self) -> float:
         """Toe-in angle of each camera [rad]."""
@@ -117,19 +150,21 @@ class StereoRig:
 
     @property
     def T_rig_cam_left(self) -> np.ndarray:
-        return make_T(rot_y(self.toe_in), np.array([-self.baseline / 2.0, 0.0, 0.0]))
+        return self._T_rig_cam_left.copy()
 
     @property
     def T_rig_cam_right(self) -> np.ndarray:
-        return make_T(rot_y(-self.toe_in), np.array([self.baseline / 2.0, 0.0, 0.0]))
+        return self._T_rig_cam_right.copy()
 
     def camera_poses(self, T_world_rig: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """World poses of the left and right cameras for a rig pose."""
-        return T_world_rig @ self.T_rig_cam_left, T_world_rig @ self.T_rig_cam_right
+        return T_world_rig @ self._T_rig_cam_left, T_world_rig @ self._T_rig_cam_right
 
     def project(self, T_world_rig: np.ndarray, p_world: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Project world points into both cameras: ``(uv_left, z_left, uv_right, z_right)``."""
-        T_l, T_r = self.camera_poses(T_world_rig)
-        uv_l, z_l = self.camera.project(T_l, p_world)
-        uv_r, z_r = self.camera.project(T_r, p_world)
+        T_world_rig = np.asarray(T_world_rig, dtype=float)
+        p = np.atleast_2d(np.asarray(p_world, dtype=float))
+        fcc = self.camera._fcc
+        uv_l, z_l = _project_points(fcc, T_world_rig @ self._T_rig_cam_left, p)
+        uv_r, z_r = _project_points(fcc, T_world_rig @ self._T_rig_cam_right, p)
         return uv_l, z_l, uv_r, z_r

@@ -22,6 +22,8 @@ target's own motion.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .errors import ConfigError
@@ -65,7 +67,8 @@ class JacobianEstimator:
         m, n = self.J.shape
         if dtheta.shape != (n,) or dx.shape != (m,):
             raise ValueError(f"update expects dtheta ({n},) and dx ({m},), got {dtheta.shape} and {dx.shape}")
-        if self.frozen or not _finite(dtheta, dx) or np.linalg.norm(dtheta) < self.min_step:
+        # |dtheta| as np.linalg.norm computes it for a vector: sqrt(dtheta . dtheta)
+        if self.frozen or not _finite(dtheta, dx) or math.sqrt(dtheta @ dtheta) < self.min_step:
             self.n_skipped += 1
             return False
         J_new = self._update(dtheta, dx)
@@ -114,10 +117,11 @@ class RLSJacobian(JacobianEstimator):
         s = self.rho + dtheta @ Pd
         if not s > 0:
             return None
-        J_new = self.J + np.outer(dx - self.J @ dtheta, Pd) / s
-        P_new = (P - np.outer(Pd, Pd) / s) / self.rho
+        # a[:, None] * b is np.outer(a, b) without its argument handling
+        J_new = self.J + (dx - self.J @ dtheta)[:, None] * Pd / s
+        P_new = (P - Pd[:, None] * Pd / s) / self.rho
         P_new = 0.5 * (P_new + P_new.T)
-        tr = np.trace(P_new)
+        tr = P_new.trace()
         if not np.isfinite(tr) or tr <= 0:
             return None
         if tr > self.trace_max:

@@ -549,8 +549,21 @@ class SceneRenderer:
     def _stacked(self, markers: Sequence[Marker]) -> tuple:
         """Geometry of ``markers`` stacked into arrays, cached while the same objects come."""
         cached, data = self._marker_cache
-        if data is not None and len(cached) == len(markers) and all(map(operator.is_, cached, markers)):
-            return data
+        if data is not None and len(cached) == len(markers):
+            same = list(map(operator.is_, cached, markers))
+            if all(same):
+                return data
+            changed = [i for i, s in enumerate(same) if not s]
+            if len(changed) <= 2:
+                # the usual tick: the static marks again, only the moving target is new
+                pts, corners, size, tex = data[0].copy(), data[1].copy(), data[2].copy(), list(data[3])
+                for i in changed:
+                    m = markers[i]
+                    pts[i], corners[i], size[i] = m._frame, m.corners, m.size
+                    tex[i] = self.textures.levels(m.kind, m.index)
+                data = (pts, corners, size, tex)
+                self._marker_cache = (tuple(markers), data)
+                return data
         pts = np.stack([m._frame for m in markers])  # (M, 4, 3): right, down, normal, centre
         corners = np.stack([m.corners for m in markers])  # (M, 4, 3)
         size = np.array([m.size for m in markers])

@@ -83,25 +83,16 @@ class Arm:
         """World pose of the flange, (4, 4)."""
         pin = self.pin
         pin.forwardKinematics(self.model, self.data, q)
-        M = pin.updateFramePlacement(self.model, self.data, self.flange_id)
-        T = np.eye(4)
-        T[:3, :3] = M.rotation
-        T[:3, 3] = M.translation
-        return self.T_world_base @ T
+        # .homogeneous is the same 4x4 as rotation and translation copied into eye(4)
+        return self.T_world_base @ pin.updateFramePlacement(self.model, self.data, self.flange_id).homogeneous
 
     def frame_poses(self, q: np.ndarray, frame_names: list[str]) -> list[np.ndarray]:
         """World poses of named frames (for drawing), after one forward-kinematics pass."""
         pin = self.pin
         pin.forwardKinematics(self.model, self.data, q)
         pin.updateFramePlacements(self.model, self.data)
-        out = []
-        for name in frame_names:
-            M = self.data.oMf[self.model.getFrameId(name)]
-            T = np.eye(4)
-            T[:3, :3] = M.rotation
-            T[:3, 3] = M.translation
-            out.append(self.T_world_base @ T)
-        return out
+        oMf, frame_id, T_world_base = self.data.oMf, self.model.getFrameId, self.T_world_base
+        return [T_world_base @ oMf[frame_id(name)].homogeneous for name in frame_names]
 
     def clamp(self, q: np.ndarray) -> np.ndarray:
         return np.clip(q, self.lower, self.upper)

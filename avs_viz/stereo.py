@@ -49,6 +49,7 @@ vergence-shifted ones (about -5 px there). The choice changes nothing for the
 
 from __future__ import annotations
 
+import math
 import warnings
 from dataclasses import dataclass, field
 
@@ -374,6 +375,40 @@ class StereoRectifier:
             H_inv = np.linalg.inv(H)
             H_inv.setflags(write=False)
             object.__setattr__(self, f"_{name}_inv", H_inv)
+        # the operands of _apply_h, sliced once: rectify and unrectify run several times a
+        # tick, where numpy's per-call overhead (not the arithmetic) is the cost
+        ops = tuple((H[:, :2].T, H[:, 2]) for H in (self.H_left, self.H_right, self._H_left_inv, self._H_right_inv))
+        object.__setattr__(self, "_ops", ops)  # not a field
+
+    def _homogeneous_pair(self, pts_left, pts_right) -> np.ndarray:
+        """``[H_l x_l, H_r x_r]`` before the division, (N, 2, 3), as ``_apply_h`` computes them.
+
+        Validation costs as much as the arithmetic here, so finiteness is checked once, on
+        the sum of the products: a NaN or inf in the input always reaches it. Only if the
+        sum is not finite are the inputs checked one by one (for the error, or to accept a
+        finite input that overflowed).
+        """
+        pl = np.asarray(pts_left, dtype=float)
+        pr = np.asarray(pts_right, dtype=float)
+        if not (pl.ndim == 2 and pl.shape[1] == 2 and pr.shape == pl.shape):
+            pl = _as_points("pts_left", pl)
+            pr = _as_points("pts_right", pr)
+            raise RectificationError(f"pts_left {pl.shape} and pts_right {pr.shape} differ in shape")
+        (Al, bl), (Ar, br) = self._ops[0], self._ops[1]
+        h = np.empty((len(pl), 2, 3))
+        np.matmul(pl, Al, out=h[:, 0])
+        np.matmul(pr, Ar, out=h[:, 1])
+        h[:, 0] += bl
+        h[:, 1] += br
+        if not math.isfinite(h.sum()):
+            _as_points("pts_left", pl)
+            _as_points("pts_right", pr)
+        return h
+
+    def _rectify_each(self, pts_left, pts_right) -> tuple[np.ndarray, np.ndarray]:
+        h = self._homogeneous_pair(pts_left, pts_right)
+        h[:, :, :2] /= h[:, :, 2:]
+        return h[:, 0, :2], h[:, 1, :2]
 
     @classmethod
     def from_correspondences(
@@ -463,13 +498,6 @@ class StereoRectifier:
             )
         return cls(F, H_left, H_right, image_size, residual, inliers)
 
-    def _rectify_each(self, pts_left, pts_right) -> tuple[np.ndarray, np.ndarray]:
-        pl = _as_points("pts_left", pts_left)
-        pr = _as_points("pts_right", pts_right)
-        if pl.shape != pr.shape:
-            raise RectificationError(f"pts_left {pl.shape} and pts_right {pr.shape} differ in shape")
-        return _apply_h(self.H_left, pl), _apply_h(self.H_right, pr)
-
     def rectify(self, pts_left, pts_right) -> np.ndarray:
         """Rectified ``(x, y, d)`` of correspondences (eq. 14).
 
@@ -482,8 +510,9 @@ class StereoRectifier:
         l, r = self._rectify_each(pts_left, pts_right)
         out = np.empty((len(l), 3))
         out[:, 0] = l[:, 0]
-        out[:, 1] = 0.5 * (l[:, 1] + r[:, 1])
-        out[:, 2] = l[:, 0] - r[:, 0]
+        np.add(l[:, 1], r[:, 1], out=out[:, 1])
+        out[:, 1] *= 0.5
+        np.subtract(l[:, 0], r[:, 0], out=out[:, 2])
         return out
 
     def row_residual(self, pts_left, pts_right) -> np.ndarray:
@@ -505,6 +534,12 @@ class StereoRectifier:
         q = np.asarray(xyd, dtype=float)
         if q.ndim != 2 or q.shape[1] != 3:
             raise RectificationError(f"xyd must have shape (N, 3), got {q.shape}")
-        left = _apply_h(self._H_left_inv, q[:, :2])
-        right_rect = np.column_stack([q[:, 0] - q[:, 2], q[:, 1]])  # (N, 2)
-        return left, _apply_h(self._H_right_inv, right_rect)
+        (Al, bl), (Ar, br) = self._ops[2], self._ops[3]
+        left = q[:, :2] @ Al
+        left += bl
+        right_rect = np.empty((len(q), 2))  # (x - d, y)
+        np.subtract(q[:, 0], q[:, 2], out=right_rect[:, 0])
+        right_rect[:, 1] = q[:, 1]
+        right = right_rect @ Ar
+        right += br
+        return left[:, :2] / left[:, 2:3], right[:, :2] / right[:, 2:3]

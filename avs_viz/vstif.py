@@ -23,6 +23,7 @@ call: a thin SVD of at most (L, 4), or a 16x16 eigh) and no OpenCV.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -42,6 +43,23 @@ _RANK_TOL = 1e-10
 # Below this ratio of the two smallest to the largest eigenvalue of the DLT's normal matrix,
 # the projective fit falls back to an SVD of the design (eigh would lose > ~1e-10 relative).
 _EIGH_GAP_MIN = 1e-6
+
+try:  # the LAPACK gufunc behind np.linalg.eigh, without its ~5 us of argument checks
+    from numpy.linalg import _umath_linalg as _ul
+
+    _eigh_lo = _ul.eigh_lo
+except (ImportError, AttributeError):  # pragma: no cover - other numpy layouts
+    _eigh_lo = None
+
+
+def _eigh(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``np.linalg.eigh(A)`` of a finite real symmetric (k, k) float64 matrix (same LAPACK call)."""
+    if _eigh_lo is not None:
+        with np.errstate(all="ignore"):
+            lam, V = _eigh_lo(A, signature="d->dd")
+        if np.isfinite(lam[0]):
+            return lam, V
+    return np.linalg.eigh(A)  # raises LinAlgError as numpy does
 
 
 def _as_xyd(name: str, a) -> np.ndarray:
@@ -130,8 +148,7 @@ def _fit_projective(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
     Each landmark gives three equations :math:`h_j \\cdot a - b_j \\, (h_4 \\cdot a) = 0`,
     ``j = 1..3`` (:math:`h_j` the rows of ``H``), i.e. :math:`\\mathcal{A} h = 0` with
     ``h`` (16,). ``h`` is the eigenvector of the smallest eigenvalue of the 16x16
-    :math:`\\mathcal{A}^T \\mathcal{A}`, assembled from 4x4 blocks without forming
-    :math:`\\mathcal{A}`:
+    :math:`\\mathcal{A}^T \\mathcal{A}`, which has the block form
 
     .. math::
 
@@ -140,8 +157,9 @@ def _fit_projective(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
         -[A_1\\, A_2\\, A_3] & A^T \\mathrm{diag}(|b|^2) A \\end{bmatrix}, \\quad
         G = A^T A, \\; A_j = A^T \\mathrm{diag}(b_j) A
 
-    (``A`` stacks the ``a``). One 16x16 ``eigh`` is cheaper than the SVD of the (3L, 16)
-    :math:`\\mathcal{A}` and as exact (~1e-11 px on noise-free landmarks) unless the
+    (``A`` stacks the ``a``), computed as one product of the (3L, 16) design with itself
+    (fewer numpy calls than assembling the blocks). One 16x16 ``eigh`` is cheaper than
+    the SVD of the design and as exact (~1e-11 px on noise-free landmarks) unless the
     spectral gap is small (the minimal 5 landmarks): then the SVD is used. Finally
     :math:`H = N^{-1} H_n N`, scaled so that the centroid keeps homogeneous weight 1.
     """
@@ -151,30 +169,28 @@ def _fit_projective(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
     ms = (c0 * c0).sum() * (1.0 / (3 * n))  # mean square per axis
     if not ms > 0.0:
         raise TransitionFitError("all landmarks coincide: degenerate for the projective model")
-    s = 1.0 / np.sqrt(ms)
+    s = 1.0 / math.sqrt(ms)
     a = np.ones((n, 4))
-    a[:, :3] = c0 * s
-    b = (q1 - mu) * s  # (n, 3)
-    AtA = np.zeros((16, 16))
-    G = a.T @ a
-    AtA[0:4, 0:4] = G
-    AtA[4:8, 4:8] = G
-    AtA[8:12, 8:12] = G
-    Aj = a.T @ (b[:, :, None] * a[:, None, :]).reshape(n, 12)  # (4, 12) = [A_1 | A_2 | A_3]
-    AtA[12:, :12] = -Aj
-    AtA[:12, 12:] = -Aj.T
-    AtA[12:, 12:] = (a.T * (b * b).sum(axis=1)) @ a
-    lam, V = np.linalg.eigh(AtA)
+    np.multiply(c0, s, out=a[:, :3])
+    b = q1 - mu
+    b *= s  # (n, 3)
+    # The design (3n, 16), rows h_j . a - b_j (h_4 . a): one product gives A^T A (the
+    # block form above, to rounding) in 8 numpy calls instead of ~16 block assignments.
+    D = np.zeros((n, 3, 16))
+    D[:, 0, 0:4] = a
+    D[:, 1, 4:8] = a
+    D[:, 2, 8:12] = a
+    np.multiply(b[:, :, None], a[:, None, :], out=D[:, :, 12:])
+    np.negative(D[:, :, 12:], out=D[:, :, 12:])
+    D = D.reshape(3 * n, 16)
+    AtA = D.T @ D
+    lam, V = _eigh(AtA)
     if lam[1] > _EIGH_GAP_MIN * lam[15]:
         h = V[:, 0]
     else:
         # Small spectral gap (few landmarks, e.g. the minimal 5): the eigenvector of the
         # squared system would lose ~eps * lam15 / lam1; take the SVD of the design itself.
-        D = np.zeros((n, 3, 16))
-        for j in range(3):
-            D[:, j, 4 * j : 4 * j + 4] = a
-            D[:, j, 12:] = -b[:, j : j + 1] * a
-        _, S, Vt = np.linalg.svd(D.reshape(3 * n, 16), full_matrices=True)
+        _, S, Vt = np.linalg.svd(D, full_matrices=True)
         if not S[14] > _RANK_TOL * S[0]:
             raise TransitionFitError(
                 "degenerate landmarks for the projective model (4 of them coplanar, or fewer "
@@ -202,11 +218,13 @@ _FITTERS = {"paper": _fit_paper, "affine": _fit_affine, "projective": _fit_proje
 def _apply(model: str, matrix: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Map points at k, (M, 3), to k+1 with a fitted matrix (eq. 24 for ``paper``)."""
     if model == "projective":
-        h = q @ matrix[:, :3].T + matrix[:, 3]  # (M, 4)
-        w = h[:, 3]
+        h = q @ matrix[:, :3].T
+        h += matrix[:, 3]  # (M, 4)
+        w = h[:, 3:]
         if not w.all():
             raise TransitionFitError("a predicted point went to infinity (w = 0)")
-        out = h[:, :3] / w[:, None]
+        out = h[:, :3]
+        out /= w
     elif model == "paper":
         out = _from_t(_t_coords("pts_k", q) @ matrix.T)
     else:
@@ -218,8 +236,11 @@ def _fit(ref_k, ref_k1, model: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     fitter = _FITTERS.get(model)
     if fitter is None:
         raise ValueError(f"unknown transition model {model!r}; expected one of {MODELS}")
-    q0 = _as_xyd("ref_k", ref_k)
-    q1 = _as_xyd("ref_k1", ref_k1)
+    q0 = np.asarray(ref_k, dtype=float)
+    q1 = np.asarray(ref_k1, dtype=float)
+    if not (q0.ndim == 2 and q0.shape[1] == 3 and q1.shape == q0.shape and np.isfinite(q0).all() and np.isfinite(q1).all()):
+        q0 = _as_xyd("ref_k", q0)  # raises the specific error
+        q1 = _as_xyd("ref_k1", q1)
     if q0.shape != q1.shape:
         raise TransitionFitError(f"ref_k {q0.shape} and ref_k1 {q1.shape} differ in shape")
     if len(q0) < MIN_LANDMARKS[model]:
@@ -264,8 +285,10 @@ def fit_transition(ref_k, ref_k1, model: str = "projective") -> Transition:
     """
     matrix, q0, q1 = _fit(ref_k, ref_k1, model)
     matrix.setflags(write=False)
-    err = _apply(model, matrix, q0) - q1
-    residual = float(np.sqrt((err * err).sum(axis=1).mean()))
+    err = _apply(model, matrix, q0)
+    err -= q1
+    err *= err
+    residual = math.sqrt(err.sum(axis=1).mean())
     return Transition(model, matrix, residual)
 
 
