@@ -1,0 +1,733 @@
+#!/usr/bin/env python3
+"""Where each tick's time goes, and how the work scales (issue 6).
+
+    python bench/run.py            # full run, a few minutes
+    python bench/run.py --quick    # fewer repeats and shorter runs (CI smoke, < 1 min)
+    python bench/run.py --json bench.json
+    python bench/run.py --only stages,sweep   # parts: stages, viser, rtf, sweep, scaling
+
+Plain Python, ``time.perf_counter`` and no extra service. Every stage is timed on the real
+objects: a :class:`~avs_viz.sim.Simulation` is built, explores, tracks for a while, and
+the inputs of the calls a tick makes are captured from it (images, tracker states,
+controller states, joint values). Each stage then re-runs those captured calls, on fresh
+copies where a call changes its object, so every sample is one real call on one real
+tick's input. Calls per tick are counted on the running simulation, not assumed.
+
+Figures are wall-clock medians with the 10th-90th percentile spread. The machine may be
+shared: the load average (and the kernel's CPU pressure, where available) is printed
+before and after, so a reader can judge the figures. OpenCV's background warp uses every
+core it gets, so it is the figure most sensitive to other load.
+
+The full run times the default Table 1 sweep (3 seeds x 20 s, geometric vision) on one
+worker and on one worker per core; ``--quick`` runs it with 1 seed x 2 s and does not
+judge the 30 s goal.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import math
+import os
+import platform
+import sys
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable
+
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
+
+import numpy as np  # noqa: E402
+
+#: The issue's goals: (label, row key, limit, unit).
+GOALS = (
+    ("estimation + control per tick < 0.2 ms", "geometric/controller.step", 0.2, "ms"),
+    ("full render-mode tick < 5 ms", "render/tick", 5.0, "ms"),
+    ("default Table 1 sweep (geometric) on one core < 30 s", "sweep/jobs=1", 30.0, "s"),
+)
+
+
+# ---------------------------------------------------------------------------- timing
+@dataclass
+class Row:
+    """One line of the report."""
+
+    key: str  # unique, e.g. "render/tracking"
+    stage: str  # what a reader sees
+    median: float  # [ms] (or [s] / [x] for throughput rows, see unit)
+    p10: float
+    p90: float
+    n: int  # samples
+    calls_per_tick: float | None = None
+    unit: str = "ms"
+    note: str = ""
+
+    @property
+    def per_tick(self) -> float | None:
+        return None if self.calls_per_tick is None else self.median * self.calls_per_tick
+
+
+def _stats(samples_s: list[float], scale: float = 1e3) -> tuple[float, float, float, int]:
+    a = np.asarray(samples_s, dtype=float) * scale
+    return float(np.median(a)), float(np.percentile(a, 10)), float(np.percentile(a, 90)), int(a.size)
+
+
+def time_calls(fn: Callable, inputs: list, repeats: int, setup: Callable | None = None, warmup: int = 1) -> list[float]:
+    """Seconds per call of ``fn(setup(x))`` (``setup`` untimed) over ``repeats`` passes of ``inputs``."""
+    perf = time.perf_counter
+    for x in inputs[:warmup]:
+        fn(setup(x) if setup else x)
+    out = []
+    for _ in range(repeats):
+        for x in inputs:
+            arg = setup(x) if setup else x
+            t0 = perf()
+            fn(arg)
+            out.append(perf() - t0)
+    return out
+
+
+def make_row(key: str, stage: str, samples_s: list[float], calls: float | None = None, note: str = "") -> Row:
+    med, p10, p90, n = _stats(samples_s)
+    return Row(key, stage, med, p10, p90, n, calls, "ms", note)
+
+
+# ---------------------------------------------------------------------------- machine
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def _cpu_pressure() -> str:
+    try:
+        return Path("/proc/pressure/cpu").read_text().splitlines()[0]
+    except (OSError, IndexError):
+        return "n/a"
+
+
+def load_now() -> dict:
+    la = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
+    return {"loadavg_1_5_15": [round(v, 2) for v in la], "cpu_pressure": _cpu_pressure()}
+
+
+def machine_info() -> dict:
+    import cv2
+
+    info = {
+        "cpu": _cpu_model(),
+        "cores": os.cpu_count(),
+        "cores_usable": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "opencv": cv2.__version__,
+        "opencv_threads": cv2.getNumThreads(),
+        "platform": platform.platform(),
+    }
+    for mod, name in (("pinocchio", "pinocchio"), ("viser", "viser")):
+        try:
+            info[name] = __import__(mod).__version__
+        except Exception:  # a missing optional package is reported, not fatal
+            info[name] = "n/a"
+    return info
+
+
+# ---------------------------------------------------------------------------- capture
+class _Counter:
+    """Counts (and optionally records) calls of one bound method, installed on the instance."""
+
+    def __init__(self, obj, name: str, record: Callable | None = None):
+        self.obj, self.name, self.record = obj, name, record
+        self.calls = 0
+        self.samples: list = []
+        self._orig = getattr(obj, name)
+        orig = self._orig
+
+        def wrapper(*args, **kwargs):
+            self.calls += 1
+            if self.record is not None:
+                self.samples.append(self.record(*args, **kwargs))
+            return orig(*args, **kwargs)
+
+        setattr(obj, name, wrapper)
+
+    def remove(self) -> None:
+        self.obj.__dict__.pop(self.name, None)
+
+
+_WRAPPED = ("step", "update", "track", "render", "fk", "_split", "true_jacobian", "true_feature", "project", "measure")
+
+
+def _clean_copy(obj):
+    """A deep copy with the bench's wrappers stripped from the known objects inside."""
+    c = copy.deepcopy(obj)
+    stack, seen = [c], set()
+    while stack:
+        o = stack.pop()
+        if id(o) in seen or not hasattr(o, "__dict__"):
+            continue
+        seen.add(id(o))
+        for name in _WRAPPED:
+            o.__dict__.pop(name, None)
+        stack.extend(v for v in vars(o).values() if hasattr(v, "__dict__") and type(v).__module__.startswith("avs_viz"))
+    return c
+
+
+def build_sim(vision: str, seed: int = 0, **world):
+    from avs_viz.config import RunConfig
+    from avs_viz.sim import Simulation
+
+    changes = dict(vision=vision, **world)
+    if changes.get("landmarks", 12) < 5:
+        changes.setdefault("model", "paper")  # the projective model needs 5 landmarks
+    run = RunConfig(duration=20.0, seed=seed).with_(**changes)
+    sim = Simulation(run)
+    sim.keep_records = False
+    n = 0
+    while not sim.tracking:
+        sim.tick()
+        n += 1
+        if n > 600:
+            raise RuntimeError("the simulation did not finish exploring")
+    return sim
+
+
+@dataclass
+class Capture:
+    """What one running simulation did over ``ticks`` ticks: call counts and inputs."""
+
+    vision: str
+    sim: object
+    ticks: int
+    counts: dict = field(default_factory=dict)
+    controller_states: list = field(default_factory=list)  # (controller copy, obs)
+    tracker_states: list = field(default_factory=list)  # (stereo tracker copy, gray)
+    render_inputs: list = field(default_factory=list)  # (T_world_cam, markers)
+    fk_inputs: list = field(default_factory=list)  # q
+    images: list = field(default_factory=list)  # BGR
+
+
+def capture(vision: str, ticks: int, warm: int = 15, seed: int = 0) -> Capture:
+    """Run a simulation past exploration, then record ``ticks`` ticks' calls and inputs."""
+    sim = build_sim(vision, seed)
+    for _ in range(warm):
+        sim.tick()
+    cap = Capture(vision, sim, ticks)
+    w, ctrl, vis = sim.world, sim.controller, sim.vision
+    counters = {
+        "controller.step": _Counter(ctrl, "step", lambda obs: (_clean_copy(ctrl), obs)),
+        "arm.fk": _Counter(w.arm, "fk", lambda q: np.array(q, dtype=float)),
+        "world.true_jacobian": _Counter(w, "true_jacobian"),
+        "world.true_feature": _Counter(w, "true_feature"),
+        "world.project": _Counter(w, "project"),
+        "vision.measure": _Counter(vis, "measure"),
+    }
+    if hasattr(ctrl, "_split"):
+        counters["controller._split"] = _Counter(ctrl, "_split")
+    if ctrl.estimator is not None:
+        counters["estimator.update"] = _Counter(ctrl.estimator, "update")
+    if vision == "render":
+        counters["renderer.render"] = _Counter(vis.renderer, "render", lambda T, markers=(), rng=None: (np.array(T), list(markers)))
+        for side in ("left", "right"):
+            trk = getattr(vis, side)
+            counters[f"tracker.{side}"] = _Counter(trk, "track", lambda gray, _t=trk: (_clean_copy(_t), gray))
+            for inner in ("near", "wide", "full"):
+                if hasattr(trk, inner):
+                    counters[f"tracker.{side}.{inner}"] = _Counter(getattr(trk, inner), "track")
+    try:
+        for _ in range(ticks):
+            sim.tick()
+            if vision == "render":
+                cap.images.extend(vis.images)
+    finally:
+        for c in counters.values():
+            c.remove()
+    cap.counts = {k: c.calls / ticks for k, c in counters.items()}
+    cap.controller_states = counters["controller.step"].samples
+    cap.fk_inputs = counters["arm.fk"].samples
+    if vision == "render":
+        cap.render_inputs = counters["renderer.render"].samples
+        cap.tracker_states = counters["tracker.left"].samples + counters["tracker.right"].samples
+    return cap
+
+
+# ---------------------------------------------------------------------------- stages
+def _controller_parts(cap: Capture):
+    """Per captured tick: the split's outputs, as the controller computed them (untimed)."""
+    parts = []
+    for ctrl, obs in cap.controller_states:
+        c = _clean_copy(ctrl)
+        prev = c._prev
+        if prev is None or c.estimator is None or c.phase != "track":
+            continue
+        sp = c._split(prev, obs) if hasattr(c, "_split") else None
+        parts.append((ctrl, obs, prev, sp))
+    return parts
+
+
+def controller_rows(cap: Capture, repeats: int) -> list[Row]:
+    """Estimation and control: the whole ``AVSController.step`` and its parts."""
+    from avs_viz import control
+
+    v = cap.vision
+    rows = []
+    states = [s for s in cap.controller_states if s[0].phase == "track"]
+    calls = cap.counts.get("controller.step", 1.0)
+    rows.append(make_row(f"{v}/controller.step", "estimation + control (AVSController.step)",
+                         time_calls(lambda a: a[0].step(a[1]), states, repeats, setup=lambda s: (_clean_copy(s[0]), s[1])), calls))
+    parts = _controller_parts(cap)
+    if not parts:
+        return rows
+    if hasattr(parts[0][0], "_split"):
+        rows.append(make_row(f"{v}/split", "  rectification + transition fit (VSTIF split)",
+                             time_calls(lambda a: a[0]._split(a[1], a[2]), parts, repeats,
+                                        setup=lambda p: (_clean_copy(p[0]), p[2], p[1])),
+                             cap.counts.get("controller._split", 1.0)))
+    rect = parts[0][0].rectifier
+    lm = [(p[2], p[1]) for p in parts]
+
+    def _fit(a):
+        from avs_viz.vstif import fit_transition
+
+        prev, obs = a
+        ok = prev.landmarks_ok & obs.landmarks_ok
+        q0 = rect.rectify(prev.landmarks_left[ok], prev.landmarks_right[ok])
+        q1 = rect.rectify(obs.landmarks_left[ok], obs.landmarks_right[ok])
+        return fit_transition(q0, q1, parts[0][0].config.model)
+
+    rows.append(make_row(f"{v}/rectify+fit", "    rectify 2x(L) + fit_transition, once", time_calls(_fit, lm, repeats), None))
+    dxs = [(p[0].estimator, p[1].theta - p[2].theta, (p[3].dx_self_epipolar if p[3] is not None else p[1].x_o - p[2].x_o))
+           for p in parts]
+    rows.append(make_row(f"{v}/jacobian", "  Jacobian update (RLS)",
+                         time_calls(lambda a: a[0].update(a[1], a[2]), dxs, repeats, setup=lambda d: (copy.deepcopy(d[0]), d[1], d[2])),
+                         cap.counts.get("estimator.update", 1.0)))
+    flt = [(p[0].filter, p[3].dx_target) for p in parts if p[3] is not None]
+    if flt:
+        rows.append(make_row(f"{v}/ff_filter", "  target-motion Kalman filter",
+                             time_calls(lambda a: a[0].update(a[1]), flt, repeats, setup=lambda d: (copy.deepcopy(d[0]), d[1])), 1.0))
+    servo = [(p[0].config, p[0].estimator.J, p[0].x_od, p[1].x_o, p[1].theta, p[0].filter.velocity, p[0]._pending, p[0].theta_home)
+             for p in parts]
+    rows.append(make_row(f"{v}/control_law", "  control law (eq. 29, damped pinv SVD 4x7)",
+                         time_calls(lambda a: control.servo_command(*a), servo, repeats), 1.0))
+    rows.append(make_row(f"{v}/pinv", "    damped_pinv alone", time_calls(lambda a: control.damped_pinv(a[1], a[0].damping), servo, repeats), 1.0))
+    return rows
+
+
+def world_rows(cap: Capture, repeats: int) -> list[Row]:
+    """The world's side of a tick: arm kinematics and the truth the metrics need."""
+    v, w = cap.vision, cap.sim.world
+    rows = [make_row(f"{v}/fk", "arm forward kinematics (flange pose)", time_calls(w.arm.fk, cap.fk_inputs, repeats),
+                     cap.counts.get("arm.fk"))]
+    k = max(1, len(cap.fk_inputs) // 20)
+    rows.append(make_row(f"{v}/true_jacobian", "world truth: true_jacobian (metric)",
+                         time_calls(lambda _: w.true_jacobian(), [0] * k, repeats), cap.counts.get("world.true_jacobian")))
+    rows.append(make_row(f"{v}/project", "world truth: project all marks", time_calls(lambda _: w.project(), [0] * (4 * k), repeats),
+                         cap.counts.get("world.project")))
+    if v == "geometric":
+        rows.append(make_row(f"{v}/measure", "geometric vision: measure (projection + noise)",
+                             time_calls(lambda _: cap.sim.vision.measure(), [0] * (4 * k), repeats), cap.counts.get("vision.measure")))
+    return rows
+
+
+def render_rows(cap: Capture, repeats: int) -> list[Row]:
+    """Rendering both images, grey conversion and template tracking (render vision)."""
+    from avs_viz.camera import inv_T
+    from avs_viz.tracker import to_gray
+
+    vis = cap.sim.vision
+    r = vis.renderer
+    rng = np.random.default_rng(1)
+    ins = cap.render_inputs
+    pairs = [(ins[i], ins[i + 1]) for i in range(0, len(ins) - 1, 2)]
+    rows = [make_row("render/render2", "rendering both images", time_calls(
+        lambda p: (r.render(p[0][0], p[0][1], rng), r.render(p[1][0], p[1][1], rng)), pairs, repeats), 1.0)]
+    poses = [(inv_T(T), m) for T, m in ins]
+    bg = time_calls(lambda p: r._render_background(p[0][:3, :3], p[0][:3, 3]), poses, repeats)
+    rows.append(make_row("render/background", "  background warp (one image)", bg, 2.0))
+    imgs = [(r._render_background(T[:3, :3], T[:3, 3]), T, m) for T, m in poses]
+    rows.append(make_row("render/markers", "  markers (one image)", time_calls(
+        lambda p: r._draw_markers(p[0], p[1][:3, :3], p[1][:3, 3], p[2]), imgs, repeats), 2.0))
+    rows.append(make_row("render/noise", "  sensor noise (one image)", time_calls(lambda p: r.add_noise(p[0], rng), imgs, repeats), 2.0))
+    rows.append(make_row("render/gray", "grey conversion (one image)", time_calls(to_gray, cap.images, repeats), 2.0))
+    c = cap.counts
+    tr = cap.tracker_states
+    rows.append(make_row("render/tracking", "template tracking (one image, all features)",
+                         time_calls(lambda a: a[0].track(a[1]), tr, repeats, setup=lambda s: (_clean_copy(s[0]), s[1])),
+                         c.get("tracker.left", 1.0) + c.get("tracker.right", 1.0),
+                         note=f"{len(tr[0][0].uv)} features; near tracker radius {tr[0][0].near.search_radius} px"))
+    near = [(s[0].near, s[1], s[0].pred) for s in tr]
+    per = time_calls(lambda a: a[0].track(a[1], a[2]), near, repeats, setup=lambda s: (copy.deepcopy(s[0]), s[1], s[2]))
+    nf = len(tr[0][0].uv)
+    rows.append(make_row("render/track_feature", "  one feature, one image (near search)", [t / nf for t in per],
+                         nf * (c.get("tracker.left.near", 1.0) + c.get("tracker.right.near", 1.0))))
+    wide_calls = c.get("tracker.left.wide", 0.0) + c.get("tracker.right.wide", 0.0)
+    rows[-1].note = f"wide re-acquisition searches: {wide_calls:.2f} per tick"
+    return rows
+
+
+def tick_rows(cap: Capture, n_ticks: int) -> list[Row]:
+    """The whole tick, continuing the captured simulation."""
+    sim = cap.sim
+    samples = time_calls(lambda _: sim.tick(), [0] * n_ticks, 1, warmup=2)
+    return [make_row(f"{cap.vision}/tick", f"whole tick, {cap.vision} vision", samples, 1.0)]
+
+
+# ---------------------------------------------------------------------------- viser
+def viser_rows(repeats: int, ticks: int) -> list[Row]:
+    """The demo's scene update with one client-free server (no browser attached)."""
+    try:
+        return _viser_demo_rows(repeats, ticks)
+    except Exception as e:  # the demo's API is still moving: fall back to a representative update
+        rows = _viser_representative_rows(repeats, ticks)
+        for r in rows:
+            r.note = f"representative update (DemoApp unavailable: {type(e).__name__}: {e})"[:160]
+        return rows
+
+
+def _viser_demo_rows(repeats: int, ticks: int) -> list[Row]:
+    import contextlib
+    import io
+
+    from avs_viz.config import RunConfig
+    from avs_viz.viz import DemoApp
+
+    class _NoLoop(DemoApp):
+        def _loop(self) -> None:  # the bench drives the ticks itself
+            return
+
+    run = RunConfig(duration=20.0).with_(vision="geometric")
+    app = _NoLoop(run, host="127.0.0.1", port=0, light=True)
+    with contextlib.redirect_stdout(io.StringIO()):
+        app.start()
+    try:
+        sim = app.sim
+        while not sim.tracking:
+            sim.tick()
+        upd, img = [], []
+        perf = time.perf_counter
+        for i in range(repeats * ticks):
+            rec = sim.tick()
+            app._record(rec, None)
+            app._ticks_total += 1
+            t0 = perf()
+            app._update_scene()
+            upd.append(perf() - t0)
+            if i % 3 == 0:
+                t0 = perf()
+                app._update_images()
+                img.append(perf() - t0)
+        from avs_viz import viz
+
+        hz = getattr(viz, "IMAGE_HZ", 10.0)
+        return [make_row("viser/scene", "viser scene update (DemoApp, no client)", upd, 1.0, note="arm link frames, target, trail"),
+                make_row("viser/images", f"viser images + overlays (DemoApp, {hz:g} Hz)", img, hz * run.controller.dt,
+                         note="geometric vision: rendered at half size for display")]
+    finally:
+        with contextlib.redirect_stdout(io.StringIO()):
+            app.stop()
+
+
+def _viser_representative_rows(repeats: int, ticks: int) -> list[Row]:
+    import contextlib
+    import io
+
+    import viser
+
+    from avs_viz.robot import Arm
+
+    arm = Arm("panda")
+    names = [arm.model.names[j] for j in range(1, arm.model.njoints)]
+    with contextlib.redirect_stdout(io.StringIO()):  # the banner prints even with verbose=False
+        server = viser.ViserServer(host="127.0.0.1", port=0, verbose=False)
+    try:
+        frames = [server.scene.add_frame(f"/arm/{n}", show_axes=False) for n in names]
+        frames += [server.scene.add_frame(f"/extra/{i}", show_axes=False) for i in range(12 - len(frames))]
+        pts = np.zeros((17, 3), np.float32)
+        cloud = server.scene.add_point_cloud("/marks", pts, colors=(30, 120, 220), point_size=0.02)
+        frus = [server.scene.add_camera_frustum(f"/cam{i}", fov=1.0, aspect=4 / 3, scale=0.1) for i in range(2)]
+        rng = np.random.default_rng(0)
+        qs = [rng.uniform(arm.lower, arm.upper) for _ in range(repeats * ticks)]
+        perf = time.perf_counter
+        out = []
+        for q in qs:
+            t0 = perf()
+            Ts = arm.frame_poses(q, names)
+            with server.atomic():
+                for f, T in zip(frames, Ts + Ts[: len(frames) - len(Ts)]):
+                    f.wxyz = _wxyz(T[:3, :3])
+                    f.position = T[:3, 3]
+                cloud.points = pts + q[0] * 1e-3
+                for fr in frus:
+                    fr.position = Ts[-1][:3, 3]
+                    fr.wxyz = _wxyz(Ts[-1][:3, :3])
+            out.append(perf() - t0)
+        return [make_row("viser/scene", "viser scene update (12 frames + cloud + 2 frustums)", out, 1.0)]
+    finally:
+        with contextlib.redirect_stdout(io.StringIO()):
+            server.stop()
+
+
+def _wxyz(R: np.ndarray) -> np.ndarray:
+    w = math.sqrt(max(1.0 + R[0, 0] + R[1, 1] + R[2, 2], 1e-12)) / 2.0
+    return np.array([w, (R[2, 1] - R[1, 2]) / (4 * w), (R[0, 2] - R[2, 0]) / (4 * w), (R[1, 0] - R[0, 1]) / (4 * w)])
+
+
+# ---------------------------------------------------------------------------- throughput
+def realtime_rows(duration: float, repeats: int) -> list[Row]:
+    """Headless real-time factor: simulated time over wall time of ``Simulation.run``."""
+    from avs_viz.config import RunConfig
+    from avs_viz.sim import Simulation
+
+    rows = []
+    for vision in ("geometric", "render"):
+        rtf, walls = [], []
+        for i in range(repeats):
+            r = Simulation(RunConfig(duration=duration, seed=i).with_(vision=vision)).run()
+            rtf.append(r.realtime_factor)
+            walls.append(r.wall_s)
+        med, p10, p90, n = _stats(rtf, scale=1.0)
+        rows.append(Row(f"rtf/{vision}", f"headless real-time factor, {vision} vision", med, p10, p90, n, None, "x",
+                        note=f"{duration:g} s tracking + exploration per run; median wall {np.median(walls):.2f} s"))
+    return rows
+
+
+def _sweep_base(duration: float):
+    from avs_viz import cli
+
+    try:  # exactly what `python app.py --sweep --vision geometric` builds
+        args = cli.build_parser().parse_args(["--sweep", "--vision", "geometric", "--duration", str(duration)])
+        return cli.run_config_from_args(args)
+    except (SystemExit, Exception):
+        from avs_viz.config import RunConfig
+
+        return RunConfig(duration=duration).with_(vision="geometric")
+
+
+def sweep_rows(seeds: int, duration: float, jobs_list: list[int], speeds: tuple | None = None) -> list[Row]:
+    """Wall time of the Table 1 sweep (``avs_viz.sweep.run_sweep``), geometric vision."""
+    from avs_viz.config import TABLE1_SPEEDS
+    from avs_viz.sweep import run_sweep
+
+    base = _sweep_base(duration)
+    speeds = TABLE1_SPEEDS if speeds is None else tuple(speeds)
+    rows = []
+    for jobs in jobs_list:
+        with tempfile.TemporaryDirectory() as tmp:
+            t0 = time.perf_counter()
+            doc = run_sweep(base, Path(tmp), seeds=seeds, jobs=jobs, speeds=speeds)
+            wall = time.perf_counter() - t0
+        n_runs = len(doc.get("runs", []))
+        failed = sum(1 for r in doc.get("runs", []) if r.get("error"))
+        rows.append(Row(f"sweep/jobs={jobs}", f"Table 1 sweep, geometric, {jobs} worker{'s' if jobs > 1 else ''}",
+                        wall, wall, wall, 1, None, "s",
+                        note=f"{n_runs} runs x {duration:g} s, {seeds} seed(s); run_sweep's own wall {doc.get('wall_s', wall):.1f} s"
+                             + (f"; {failed} runs raised" if failed else "")))
+    return rows
+
+
+# ---------------------------------------------------------------------------- scaling
+def scaling_rows(landmarks: tuple, sizes: tuple, ticks: int, visions=("geometric", "render")) -> list[Row]:
+    """Tick time against the number of landmarks and the image size."""
+    rows = []
+    for vision in visions:
+        for L in landmarks:
+            sim = build_sim(vision, landmarks=L)
+            s = time_calls(lambda _: sim.tick(), [0] * ticks, 1, warmup=3)
+            note = "paper 3x3 model (projective needs 5)" if L < 5 else ""
+            rows.append(make_row(f"scale/{vision}/landmarks={L}", f"tick, {vision}, {L} landmarks", s, 1.0, note))
+        for (wpx, hpx) in sizes:
+            f = 324.0 * wpx / 640.0
+            sim = build_sim(vision, width=wpx, height=hpx, focal_px=f)
+            s = time_calls(lambda _: sim.tick(), [0] * ticks, 1, warmup=3)
+            rows.append(make_row(f"scale/{vision}/size={wpx}x{hpx}", f"tick, {vision}, {wpx}x{hpx} (f = {f:g} px)", s, 1.0))
+    return rows
+
+
+def lever_rows(cap: Capture, repeats: int, radii=(10, 20, 30)) -> list[Row]:
+    """What-if rows for the two settings that dominate render mode (not used by the sim)."""
+    from avs_viz.render import SceneRenderer
+    from avs_viz.tracker import TemplateTracker, to_gray
+
+    rows = []
+    vis, w = cap.sim.vision, cap.sim.world
+    gray0 = to_gray(cap.images[0])
+    uv0 = cap.tracker_states[0][0].uv
+    for r in radii:
+        t = TemplateTracker(search_radius=r)
+        t.init(gray0, uv0)
+        grays = [to_gray(im) for im in cap.images[::2]]
+        rows.append(make_row(f"lever/radius={r}", f"what-if: tracking one image, search radius {r} px", time_calls(
+            lambda g: t.track(g, uv0), grays, repeats), 2.0, note=f"{len(uv0)} features"))
+    markers = cap.render_inputs[0][1]
+    for k in (1, 2):
+        rr = SceneRenderer(w.camera, w.background_plane(), seed=0, image_noise_gray=w.config.image_noise_gray,
+                           background_downscale=k)
+        rng = np.random.default_rng(0)
+        rows.append(make_row(f"lever/bg_downscale={k}", f"what-if: render one image, background_downscale={k}", time_calls(
+            lambda T: rr.render(T, markers, rng), [T for T, _ in cap.render_inputs], repeats), 2.0))
+    return rows
+
+
+# ---------------------------------------------------------------------------- report
+@dataclass
+class Settings:
+    quick: bool
+    capture_ticks: int
+    repeats: int
+    tick_samples: int
+    rtf_duration: float
+    rtf_repeats: int
+    sweep_seeds: int
+    sweep_duration: float
+    scale_landmarks: tuple
+    scale_sizes: tuple
+    scale_ticks: int
+    viser_ticks: int
+    warm_ticks: int = 15  # tracking ticks before the capture starts
+    sweep_speeds: tuple | None = None  # None: the six of Table 1
+    sweep_jobs: tuple | None = None  # None: 1 and every core
+
+    @classmethod
+    def make(cls, quick: bool) -> "Settings":
+        if quick:
+            return cls(True, 12, 2, 40, 2.0, 1, 1, 2.0, (3, 12, 50), ((320, 240), (640, 480)), 10, 10)
+        return cls(False, 60, 5, 300, 20.0, 3, 3, 20.0, (3, 6, 12, 25, 50), ((320, 240), (640, 480), (1280, 960)), 60, 60)
+
+
+def run_all(settings: Settings, parts=("stages", "viser", "rtf", "sweep", "scaling"), log=print) -> dict:
+    """Run the chosen parts; returns the report dict (machine, settings, rows, goals)."""
+    t_start = time.perf_counter()
+    report = {"machine": machine_info(), "load_before": load_now(), "settings": asdict(settings), "rows": []}
+    rows: list[Row] = report["rows"]
+    s = settings
+    if "stages" in parts:
+        for vision in ("render", "geometric"):
+            log(f"capturing {s.capture_ticks} ticks of a {vision}-vision run ...")
+            cap = capture(vision, s.capture_ticks, warm=s.warm_ticks)
+            if vision == "render":
+                rows += render_rows(cap, s.repeats)
+            rows += controller_rows(cap, s.repeats)
+            rows += world_rows(cap, s.repeats)
+            rows += tick_rows(cap, s.tick_samples)
+            if vision == "render":
+                rows += lever_rows(cap, max(1, s.repeats // 2))
+    if "viser" in parts:
+        log("viser scene update ...")
+        rows += viser_rows(max(1, s.repeats // 2), s.viser_ticks)
+    if "rtf" in parts:
+        log("headless real-time factor ...")
+        rows += realtime_rows(s.rtf_duration, s.rtf_repeats)
+    if "sweep" in parts:
+        jobs = sorted({1, os.cpu_count() or 1}) if s.sweep_jobs is None else list(s.sweep_jobs)
+        log(f"Table 1 sweep ({s.sweep_seeds} seed(s), {s.sweep_duration:g} s runs, jobs {jobs}) ...")
+        rows += sweep_rows(s.sweep_seeds, s.sweep_duration, jobs, s.sweep_speeds)
+    if "scaling" in parts:
+        log("scaling with landmarks and image size ...")
+        rows += scaling_rows(s.scale_landmarks, s.scale_sizes, s.scale_ticks)
+    report["load_after"] = load_now()
+    report["bench_wall_s"] = time.perf_counter() - t_start
+    report["goals"] = check_goals(rows, s)
+    report["rows"] = [asdict(r) | {"per_tick": r.per_tick} for r in rows]
+    return report
+
+
+def check_goals(rows: list[Row], s: Settings) -> list[dict]:
+    by_key = {r.key: r for r in rows}
+    out = []
+    for label, key, limit, unit in GOALS:
+        r = by_key.get(key)
+        if r is None:
+            continue
+        value = r.per_tick if r.per_tick is not None else r.median
+        met: bool | None = bool(value < limit)
+        note = ""
+        if key.startswith("sweep/") and ((s.sweep_seeds, s.sweep_duration) != (3, 20.0) or s.sweep_speeds is not None):
+            met, note = None, f"not the default sweep: {s.sweep_seeds} seed(s) x {s.sweep_duration:g} s runs"
+        out.append({"goal": label, "value": value, "limit": limit, "unit": unit, "met": met, "note": note})
+    return out
+
+
+def _fmt(v: float | None, unit: str = "ms") -> str:
+    if v is None or not math.isfinite(v):
+        return ""
+    if unit == "x":
+        return f"{v:.1f}x"
+    if unit == "s":
+        return f"{v:.1f} s"
+    return f"{v:.3f}" if v < 10 else f"{v:.1f}"
+
+
+#: Report sections: key prefix -> heading.
+SECTIONS = (
+    ("render/", "Render vision (rendered images + template tracking): one tick"),
+    ("geometric/", "Geometric vision (projection + noise): one tick"),
+    ("viser/", "Demo scene update (viser server, no client)"),
+    ("rtf/", "Headless throughput"),
+    ("sweep/", "Table 1 sweep wall time"),
+    ("scale/", "Scaling: tick time against landmarks and image size"),
+    ("lever/", "What-if: the settings that dominate render mode (not what the simulation runs)"),
+)
+
+
+def markdown(report: dict) -> str:
+    m, lb, la = report["machine"], report["load_before"], report["load_after"]
+    lines = [
+        f"Machine: {m['cpu']}, {m['cores']} cores ({m['cores_usable']} usable), Python {m['python']}, numpy {m['numpy']}, "
+        f"OpenCV {m['opencv']} ({m['opencv_threads']} threads), pinocchio {m['pinocchio']}, viser {m['viser']}.",
+        f"Load average (1/5/15 min) {lb['loadavg_1_5_15']} before, {la['loadavg_1_5_15']} after; "
+        f"CPU pressure before: {lb['cpu_pressure']}.",
+        f"Mode: {'quick' if report['settings']['quick'] else 'full'}; bench wall time {report['bench_wall_s']:.0f} s. "
+        "Wall-clock medians with the 10th-90th percentile over n samples; 'per tick' = median x calls per tick "
+        "(counted on the running simulation). Indented rows are parts of the row above.",
+    ]
+    rows = report["rows"]
+    for prefix, heading in SECTIONS:
+        sec = [r for r in rows if r["key"].startswith(prefix) and r["calls_per_tick"] != 0]
+        if not sec:
+            continue
+        lines += ["", f"**{heading}**", "", "| stage | median | p10-p90 | calls/tick | per tick | n | note |",
+                  "| --- | ---: | ---: | ---: | ---: | ---: | --- |"]
+        for r in sec:
+            unit = r["unit"]
+            spread = "" if r["n"] < 2 else f"{_fmt(r['p10'], unit)}-{_fmt(r['p90'], unit)}"
+            calls = "" if r["calls_per_tick"] is None else f"{r['calls_per_tick']:.2f}".rstrip("0").rstrip(".")
+            depth = (len(r["stage"]) - len(r["stage"].lstrip(" "))) // 2
+            stage = "&nbsp;&nbsp;" * (2 * depth) + r["stage"].lstrip(" ")
+            med = _fmt(r["median"], unit) + (" ms" if unit == "ms" else "")
+            per = _fmt(r["per_tick"], unit) + (" ms" if r["per_tick"] is not None else "")
+            lines.append(f"| {stage} | {med} | {spread} | {calls} | {per} | {r['n']} | {r['note']} |")
+    if report.get("goals"):
+        lines += ["", "**Goals**", "", "| goal | measured | met |", "| --- | ---: | --- |"]
+        for g in report["goals"]:
+            val = f"{g['value']:.3f} ms" if g["unit"] == "ms" else f"{g['value']:.1f} s"
+            met = {True: "yes", False: "no", None: "n/a"}[g["met"]]
+            lines.append(f"| {g['goal']} | {val} | {met}{' (' + g['note'] + ')' if g['note'] else ''} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(prog="bench/run.py", description=__doc__.split("\n\n")[0])
+    p.add_argument("--quick", action="store_true", help="fewer repeats and shorter runs (CI smoke test, < 1 min)")
+    p.add_argument("--json", type=Path, metavar="FILE", help="also write the report as JSON")
+    p.add_argument("--only", default="stages,viser,rtf,sweep,scaling",
+                   help="comma-separated parts to run (default: %(default)s)")
+    args = p.parse_args(argv)
+    parts = tuple(x.strip() for x in args.only.split(",") if x.strip())
+    report = run_all(Settings.make(args.quick), parts, log=lambda msg: print(msg, file=sys.stderr, flush=True))
+    print(markdown(report))
+    if args.json:
+        args.json.write_text(json.dumps(report, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
