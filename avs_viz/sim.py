@@ -81,7 +81,7 @@ class _StereoFeatureTracker:
     Prediction for the next image: landmarks move with the median image motion of the
     landmarks found (they are all stationary, so one camera motion moves them together);
     the target with its own last motion. A lost feature is carried along with that median
-    motion and searched in a window three times as wide. Once features have been gone for
+    motion and searched in a wider window. Once features have been gone for
     a while, one of them per tick (in turn) is searched in the whole image; a landmark
     found that way shows where the camera has gone, so the other lost landmarks' searches
     move by the same offset.
@@ -89,12 +89,13 @@ class _StereoFeatureTracker:
 
     FULL_SEARCH_AFTER = 5  # ticks lost before whole-image searches start
 
-    def __init__(self, gray: np.ndarray, uv0: np.ndarray, search_radius: int = 30):
+    def __init__(self, gray: np.ndarray, uv0: np.ndarray, search_radius: int = 21, wide_radius: int = 90):
         from .tracker import TemplateTracker
 
+        # 21 px: OpenCV's matchTemplate costs ~2.5x more per feature from radius 22 on
         self.near = TemplateTracker(search_radius=search_radius)
         # re-acquisition searches more of the image, so it asks for a closer match
-        self.wide = TemplateTracker(search_radius=3 * search_radius, min_score=0.85)
+        self.wide = TemplateTracker(search_radius=wide_radius, min_score=0.85)
         self.full = TemplateTracker(search_radius=max(gray.shape), min_score=0.85)
         for t in (self.near, self.wide, self.full):
             t.init(gray, uv0)
@@ -331,7 +332,7 @@ class Simulation:
         jacobian_every: compute the true Jacobian (for the metric) every this many ticks.
     """
 
-    def __init__(self, run: RunConfig, jacobian_every: int = 1):
+    def __init__(self, run: RunConfig, jacobian_every: int = 3):
         self.run_config = run
         seeds = np.random.SeedSequence(run.seed).spawn(3)
         self.world = World(run.world, np.random.default_rng(seeds[0]), dt=run.controller.dt)

@@ -45,6 +45,13 @@ CONTROLLERS = (
 )
 
 
+def _init_worker() -> None:
+    """One OpenCV thread per worker process: the processes already use every core."""
+    import cv2
+
+    cv2.setNumThreads(1)
+
+
 def _one(base: RunConfig, changes: dict) -> dict:
     from .sim import Simulation
 
@@ -86,7 +93,7 @@ def run_sweep(base: RunConfig, out: Path, seeds: int = 3, jobs: int | None = Non
             if progress:
                 progress(i + 1, len(todo))
     else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
+        with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker) as pool:
             futs = {pool.submit(_one, base, ch): key for key, ch in todo}
             for i, f in enumerate(as_completed(futs)):
                 results.append((futs[f], f.result()))
@@ -160,7 +167,12 @@ def markdown(doc: dict) -> str:
         cells = [_cell(table[c.key]["rows"][str(speed)]) for c in CONTROLLERS]
         lines.append(f"| {speed} | {PAPER_PX_S[speed]} | {p_prop:.2f} | {'fails' if p_conv is None else f'{p_conv:.2f}'} | "
                      + " | ".join(cells) + " |")
-    lines += ["", "A run fails when the target leaves an image or the tracker loses it.", ""]
+    lines += ["", "A run fails when the target leaves an image or the tracker loses it, or when its set-up is "
+              "refused (e.g. a rectification whose calibration residual is too large)."]
+    reasons = sorted({r["error"] for r in doc["runs"] if r.get("error")})
+    if reasons:
+        lines += ["", "Refused set-ups:", ""] + [f"- {e}" for e in reasons]
+    lines.append("")
     return "\n".join(lines)
 
 
