@@ -45,13 +45,6 @@ CONTROLLERS = (
 )
 
 
-def _init_worker() -> None:
-    """One OpenCV thread per worker process: the processes already use every core."""
-    import cv2
-
-    cv2.setNumThreads(1)
-
-
 def _one(base: RunConfig, changes: dict) -> dict:
     from .sim import Simulation
 
@@ -93,7 +86,7 @@ def run_sweep(base: RunConfig, out: Path, seeds: int = 3, jobs: int | None = Non
             if progress:
                 progress(i + 1, len(todo))
     else:
-        with ProcessPoolExecutor(max_workers=workers, initializer=_init_worker) as pool:
+        with ProcessPoolExecutor(max_workers=workers) as pool:
             futs = {pool.submit(_one, base, ch): key for key, ch in todo}
             for i, f in enumerate(as_completed(futs)):
                 results.append((futs[f], f.result()))

@@ -75,3 +75,19 @@ def test_sweep_writes_table_json_and_plot(tmp_path):
     assert "| 150 | 32.4 | 8.30 | 12.57 |" in md and "| 900 | 194.4 | 25.56 | fails |" in md
     row = doc["table"]["projective12"]["rows"]["150"]
     assert row["runs"] == 1 and row["mean"] is not None and row["mean"] > 0
+
+
+def test_sweep_workers_start_after_the_parent_used_opencv_threads(tmp_path):
+    """A parent that has run OpenCV (as the bench and the demo do) must not deadlock its workers."""
+    script = (
+        "import numpy as np, cv2, sys\n"
+        "from avs_viz.config import RunConfig\n"
+        "from avs_viz.sweep import run_sweep\n"
+        "img = np.zeros((480, 640, 3), np.uint8)\n"
+        "[cv2.warpPerspective(img, np.eye(3), (640, 480)) for _ in range(20)]\n"
+        "d = run_sweep(RunConfig(duration=2.0).with_(vision='geometric'), sys.argv[1], seeds=1, jobs=2, speeds=(150,))\n"
+        "print(len(d['runs']))\n"
+    )
+    p = subprocess.run([sys.executable, "-c", script, str(tmp_path)], capture_output=True, text=True, timeout=180, cwd=ROOT)
+    assert p.returncode == 0, p.stderr
+    assert p.stdout.strip() == "3"
