@@ -120,28 +120,6 @@ class TargetMotionFilter:
         y = self.s_meas - x[:, 0]
         S = P00 + self.R
         burst = (y * y / S > self.gate**2) & (self.n >= 2)
-        if np.any(burst):
-            # manoeuvre (a reversal): restart those coordinates from the last two measurements,
-            # x = (s, (s - s_prev) / dt), so the feed-forward turns round at once
-            R = self.R
-            x[:, 0] = np.where(burst, self.s_meas, x[:, 0])
-            x[:, 1] = np.where(burst, (self.s_meas - s_prev) / dt, x[:, 1])
-            P[:, 0, 0] = np.where(burst, R, P[:, 0, 0])
-            P[:, 0, 1] = P[:, 1, 0] = np.where(burst, R / dt, P[:, 0, 1])
-            P[:, 1, 1] = np.where(burst, 2 * R / dt**2, P[:, 1, 1])
-            self.n += 1
-            keep = ~burst
-            P00, P01, P11 = np.where(keep, P00, R), np.where(keep, P01, R / dt), np.where(keep, P11, 2 * R / dt**2)
-            y = np.where(keep, y, 0.0)
-            S = P00 + R
-            K0 = np.where(keep, P00 / S, 0.0)
-            K1 = np.where(keep, P01 / S, 0.0)
-            x[:, 0] += K0 * y
-            x[:, 1] += K1 * y
-            P[:, 0, 0] = np.where(keep, (1 - K0) * P00, P[:, 0, 0])
-            P[:, 0, 1] = P[:, 1, 0] = np.where(keep, (1 - K0) * P01, P[:, 0, 1])
-            P[:, 1, 1] = np.where(keep, P11 - K1 * P01, P[:, 1, 1])
-            return self.velocity
         K0 = P00 / S
         K1 = P01 / S
         x[:, 0] += K0 * y
@@ -149,6 +127,13 @@ class TargetMotionFilter:
         P[:, 0, 0] = (1 - K0) * P00
         P[:, 0, 1] = P[:, 1, 0] = (1 - K0) * P01
         P[:, 1, 1] = P11 - K1 * P01
+        if np.any(burst):
+            # manoeuvre (a reversal): restart those coordinates from the last two measurements,
+            # x = (s, (s - s_prev) / dt), so the feed-forward turns round at once
+            R = self.R
+            x[burst, 0] = self.s_meas[burst]
+            x[burst, 1] = (self.s_meas[burst] - s_prev[burst]) / dt
+            P[burst] = np.array([[R, R / dt], [R / dt, 2 * R / dt**2]])
         self.n += 1
         return self.velocity
 
