@@ -73,8 +73,9 @@ def test_target_motion_filter_recovers_constant_velocity_from_noisy_increments()
         noise_prev = noise
         pos += v * dt
     assert np.abs(f.velocity - v).max() < 8.0  # px/s, against 0.3 px noise per tick (9 px/s raw)
-    # a reversal is followed within a few ticks
-    for k in range(8):
+    # a reversal is followed within two ticks (a plain constant-velocity filter is still
+    # about half the jump off then: the manoeuvre restart is what turns it round)
+    for k in range(2):
         f.update(-v * dt)
     assert np.abs(f.velocity + v).max() < 0.25 * np.abs(v).max()
 
