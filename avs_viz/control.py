@@ -23,7 +23,7 @@ Conventional mode: the estimator gets the whole observed change and ``v_ro = 0``
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -154,7 +154,6 @@ class ControllerStatus:
     inliers: np.ndarray | None = None  # (L,) landmarks the last transition fit used
     rejected: np.ndarray | None = None  # (L,) landmarks rejected as not stationary
     fit_residual_px: float = float("nan")
-    extra: dict = field(default_factory=dict)
 
 
 class AVSController:
@@ -211,7 +210,6 @@ class AVSController:
         for _ in range(self.config.latency_ticks):
             self._pending.append(np.zeros(self.n))
         self.theta_home: np.ndarray | None = None
-        self._lost_ticks = 0
         self._coast = 0
         self._fallback = False
         self.rejected: np.ndarray | None = None
@@ -224,17 +222,30 @@ class AVSController:
         self.estimator = None
         self._restart()
 
+    #: settings :meth:`set_params` changes on a running controller
+    LIVE_SETTINGS = ("mode", "model", "gain", "rho", "latency_ticks", "broyden_alpha", "damping", "null_gain",
+                     "u_max", "landmark_gate_px")
+
     def set_params(self, **changes) -> None:
-        """Change settings live (gain, rho, mode, model, ...); validated before anything changes."""
+        """Change settings live (gain, rho, mode, model, ...); validated before anything changes.
+
+        Settings that shape the state built at start-up (filter, estimator, exploration,
+        ``dt``) are refused: they take a new controller.
+        """
+        fixed = set(changes) - set(self.LIVE_SETTINGS)
+        if fixed:
+            raise ConfigError(f"cannot change {', '.join(sorted(fixed))} on a running controller")
         new = replace(self.config, **changes)
-        latency_changed = new.latency_ticks != self.config.latency_ticks
+        n_lat = new.latency_ticks
         self.config = new
         if isinstance(self.estimator, RLSJacobian):
             self.estimator.rho = new.rho
         if isinstance(self.estimator, BroydenJacobian):
             self.estimator.alpha = new.broyden_alpha
-        if latency_changed:
-            self._pending = deque([np.zeros(self.n)] * new.latency_ticks, maxlen=max(new.latency_ticks, 1))
+        if n_lat != len(self._pending):
+            # keep the newest commands in flight, as the pipeline outside does
+            old = list(self._pending)
+            self._pending = deque(([np.zeros(self.n)] * n_lat + old)[-n_lat:] if n_lat else [], maxlen=max(n_lat, 1))
         if "mode" in changes or "model" in changes:
             self.filter.reset()
 
@@ -269,7 +280,8 @@ class AVSController:
     def _explore(self, obs: Observation) -> np.ndarray:
         """Exploratory joint moves with the target still; J0 by least squares (METHOD Sec. 5)."""
         prev = self._prev
-        if prev is not None and obs.target_ok and prev.target_ok:
+        if (prev is not None and obs.target_ok and prev.target_ok
+                and np.isfinite(obs.x_o).all() and np.isfinite(prev.x_o).all()):
             self._explore_data.append((obs.theta - prev.theta, obs.x_o - prev.x_o))
         k = self._tick
         self._tick += 1
@@ -287,10 +299,7 @@ class AVSController:
             self.status.notice = "exploration failed (target not tracked); exploring again"
             self._restart()
             return np.zeros(self.n)
-        if self.estimator is None:
-            self.estimator = self._make_estimator(J0)
-        else:
-            self.estimator.reset(J0)
+        self.estimator = self._make_estimator(J0)
         self.phase = "track"
         self.theta_home = obs.theta.copy()
         self.filter.reset()
@@ -312,16 +321,15 @@ class AVSController:
             # lost: decay to a stop, freeze the estimate, forget the target's motion
             status.notice = "target lost: slowing to a stop, Jacobian frozen; searching"
             self.filter.reset()
-            self._lost_ticks += 1
             return 0.5 * self.status.u
-        self._lost_ticks = 0
         if prev is not None and prev.target_ok and np.isfinite(prev.x_o).all():
             dtheta = obs.theta - prev.theta
             dx_obs = x_o - prev.x_o
             if c.mode == "extended":
                 split = self._split(prev, obs)
                 if split is not None and not self._plausible(split, est.J @ dtheta):
-                    status.notice = "VSTIF implausible (landmark geometry too weak): conventional AVS this tick"
+                    status.notice = (f"VSTIF from {status.landmarks_used} usable landmarks implausible (geometry too "
+                                     "weak): conventional AVS this tick")
                     split = None
                 if split is not None:
                     if not self._fallback:  # a weaker stand-in model does not teach the estimator

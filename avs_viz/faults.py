@@ -20,14 +20,16 @@ class Fault:
     changes: dict
     start: float  # [s of tracking time]
     end: float | None  # when the fault stops (None: it does not)
+    expect: str  # what the user must be told
 
 
 FAULTS = (
-    Fault("target occluded for 1 s", dict(occlusions=(("target", 0, 3.0, 4.0),)), 3.0, 4.0),
-    Fault("all landmarks occluded for 2 s", dict(occlusions=(("landmarks", 0, 3.0, 5.0),)), 3.0, 5.0),
+    Fault("target occluded for 1 s", dict(occlusions=(("target", 0, 3.0, 4.0),)), 3.0, 4.0, "target lost"),
+    Fault("all landmarks occluded for 2 s", dict(occlusions=(("landmarks", 0, 3.0, 5.0),)), 3.0, 5.0, "no VSTIF"),
     Fault("9 of 12 landmarks occluded for 2 s",
-          dict(occlusions=tuple(("landmark", i, 3.0, 5.0) for i in range(9))), 3.0, 5.0),
-    Fault("landmark 3 moves at 300 mm/s", dict(moving_landmark=3, moving_landmark_start=3.0), 3.0, None),
+          dict(occlusions=tuple(("landmark", i, 3.0, 5.0) for i in range(9))), 3.0, 5.0, "usable landmarks"),
+    Fault("landmark 3 moves at 300 mm/s", dict(moving_landmark=3, moving_landmark_start=3.0), 3.0, None,
+          "rejected: not stationary"),
 )
 
 
@@ -82,7 +84,8 @@ def run_fault(fault: Fault, base: RunConfig) -> tuple[FaultReport, Simulation]:
     rep = FaultReport(
         name=fault.name, notices=notices,
         max_speed_frac=float(np.max(np.abs(U) / vmax)), finite=bool(np.isfinite(U).all()),
-        within_limits=bool(np.all(w.q >= w.arm.lower - 1e-9) and np.all(w.q <= w.arm.upper + 1e-9)),
+        within_limits=bool(all(np.all(r.theta >= w.arm.lower - 1e-9) and np.all(r.theta <= w.arm.upper + 1e-9)
+                               for r in sim.records)),
         baseline_px=baseline, peak_px=float(err[after].max()) if after.any() else float("nan"),
         recovery_s=recovery, rejected_after_s=rejected_after,
         rejected=[int(i) for i in np.flatnonzero(sim.controller.rejected)] if sim.controller.rejected is not None else [],

@@ -23,12 +23,19 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from .config import RunConfig
-from .errors import ConfigError
+from .errors import AVSError, ConfigError
 from .control import AVSController, Observation
 from .world import World
 
 
 # ---------------------------------------------------------------------------- vision
+def _with_noise(uv: np.ndarray, noise_px: float, rng: np.random.Generator) -> np.ndarray:
+    """A copy of ``uv`` with Gaussian pixel noise of ``noise_px`` [px] added."""
+    if noise_px <= 0:
+        return np.array(uv, dtype=float)
+    return uv + rng.normal(0.0, noise_px, np.shape(uv))
+
+
 @dataclass
 class Measurement:
     target_left: np.ndarray
@@ -49,9 +56,7 @@ class GeometricVision:
         self.images: tuple[np.ndarray, np.ndarray] | None = None
 
     def _noisy(self, uv: np.ndarray) -> np.ndarray:
-        if self.noise_px <= 0:
-            return uv.copy()
-        return uv + self.rng.normal(0.0, self.noise_px, uv.shape)
+        return _with_noise(uv, self.noise_px, self.rng)
 
     def calibration_points(self) -> tuple[np.ndarray, np.ndarray]:
         """Marks seen by both cameras at the start pose: landmarks and calibration marks."""
@@ -198,10 +203,8 @@ class RenderVision:
         ok = rl.ok & rr.ok
         return self._noisy(rl.uv[ok]), self._noisy(rr.uv[ok])
 
-    def _noisy(self, uv):
-        if self.noise_px <= 0:
-            return uv
-        return uv + self.rng.normal(0.0, self.noise_px, uv.shape)
+    def _noisy(self, uv: np.ndarray) -> np.ndarray:
+        return _with_noise(uv, self.noise_px, self.rng)
 
     def measure(self) -> Measurement:
         from .tracker import to_gray
@@ -233,6 +236,7 @@ class TickRecord:
     u: np.ndarray
     tick_s: float
     notice: str = ""  # what the controller told the user this tick
+    theta: np.ndarray | None = None  # measured joints, (n,) [rad]
 
 
 @dataclass
@@ -308,7 +312,7 @@ class RunStats:
         self.tick_last: deque[float] = deque(maxlen=window_ticks)
         self._window = window_ticks
 
-    def add(self, rec: "TickRecord", settled: bool, dt: float) -> None:
+    def add(self, rec: "TickRecord", settled: bool) -> None:
         self.steps += 1
         self.tick.add(rec.tick_s)
         if len(self.tick_first) < self._window:
@@ -364,11 +368,6 @@ class Simulation:
     @property
     def tracking(self) -> bool:
         return self.controller.phase == "track"
-
-    @property
-    def t_track(self) -> float:
-        """Time since tracking (and the target's motion) began [s]."""
-        return self.world.t - self.exploration_ticks * self.dt
 
     def observe(self) -> Observation:
         """What the controller gets this tick; also kept as ``last_observation`` (for display)."""
@@ -439,11 +438,11 @@ class Simulation:
             w.target_moving = True
         self.tick_count += 1
         rec = TickRecord(obs.t, phase, err, x_true, obs.x_o, None if st.x_prime is None else st.x_prime.copy(),
-                         x_prime_true, vstif_err, j_err, obs.target_ok, u.copy(), time.perf_counter() - t0, st.notice)
+                         x_prime_true, vstif_err, j_err, obs.target_ok, u.copy(), time.perf_counter() - t0, st.notice, obs.theta)
         if self.keep_records:
             self.records.append(rec)
         if phase == "track":
-            self.stats.add(rec, settled=(w.t_track - self.dt) >= self.run_config.settle_s - 1e-9, dt=self.dt)
+            self.stats.add(rec, settled=(w.t_track - self.dt) >= self.run_config.settle_s - 1e-9)
         return rec
 
     def run(self, progress=None, max_explore_ticks: int = 600) -> RunResult:
@@ -452,7 +451,7 @@ class Simulation:
         while not self.tracking:
             self.tick()
             if self.tick_count > max_explore_ticks:
-                raise RuntimeError("the controller did not finish exploring (target not tracked at the start?)")
+                raise AVSError("the controller did not finish exploring (is the target tracked at the start?)")
         n_track = int(round(self.run_config.duration / self.dt))
         for i in range(n_track):
             self.tick()

@@ -82,8 +82,6 @@ def make_path(kind: str, amplitude: float, lateral: np.ndarray, up: np.ndarray, 
         a, b, c = comps
     else:
         raise ValueError(f"unknown path {kind!r}")
-    if kind == "eight":
-        c = np.zeros_like(phi)
     pts = np.outer(a, lateral) + np.outer(b, up) + np.outer(c, forward)
     return TargetPath(kind, pts)
 

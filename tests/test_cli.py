@@ -75,6 +75,10 @@ def test_sweep_writes_table_json_and_plot(tmp_path):
     assert "| 150 | 32.4 | 8.30 | 12.57 |" in md and "| 900 | 194.4 | 25.56 | fails |" in md
     row = doc["table"]["projective12"]["rows"]["150"]
     assert row["runs"] == 1 and row["mean"] is not None and row["mean"] > 0
+    # our cells are the runs' own numbers
+    run = next(r for r in doc["runs"] if r["controller"] == "projective12" and r["speed_mm_s"] == 150.0)
+    assert row["mean"] == run["mean_error_px"]
+    assert f"| {row['mean']:.2f} ± 0.00 |" in md
 
 
 def test_sweep_workers_start_after_the_parent_used_opencv_threads(tmp_path):

@@ -105,8 +105,10 @@ def _toy_run(mode: str, rng, ticks=600, latency=1):
         u, _ = servo_command(c, est.J, x_od, x_meas, theta, filt.velocity if mode == "extended" else None,
                              pending, np.zeros(7))
         prev = (x_meas, theta.copy())
-        pending = pending[1:] + [u] if latency else []
-        u_apply = pending[0] if latency else u
+        if latency:  # the oldest pending command moves the plant; u joins the queue
+            u_apply, pending = pending[0], pending[1:] + [u]
+        else:
+            u_apply = u
         theta = theta + u_apply * c.dt
         x = x + J_true @ (u_apply * c.dt) + v_t * c.dt
         errs.append(np.linalg.norm(x[:2] - x_od[:2]))

@@ -13,16 +13,16 @@ def _base(vision="geometric", **kw):
     return RunConfig(duration=8.0, seed=kw.pop("seed", 0)).with_(vision=vision, speed_mm_s=300.0, **kw)
 
 
-def _check_arm(rep):
-    assert rep.finite and rep.within_limits
-    assert rep.max_speed_frac <= 1.0 + 1e-9  # never above a joint's velocity limit
+def _check_arm(rep, u_max=ControllerConfig().u_max):
+    assert rep.finite and rep.within_limits  # joints checked on every tick
+    assert rep.max_speed_frac <= u_max + 1e-9  # never above the controller's share of a joint's speed limit
 
 
 @pytest.mark.parametrize("fault", FAULTS[:3], ids=lambda f: f.name)
 def test_occlusions_are_reported_and_tracking_recovers(fault):
     rep, sim = run_fault(fault, _base())
     _check_arm(rep)
-    assert rep.notices, "the user must be told what happened"
+    assert any(fault.expect in n for n in rep.notices), rep.notices  # the user is told what happened
     assert rep.recovery_s is not None and rep.recovery_s < 1.5
     assert rep.baseline_px < 3.0
 
@@ -73,7 +73,7 @@ def test_degenerate_calibration_is_reported_not_used():
 
 
 def test_non_finite_observations_never_produce_a_non_finite_command():
-    """Calibrate on a synthetic rig, then feed garbage: commands stay finite and bounded."""
+    """Explore on a synthetic linear plant, then feed garbage: commands stay finite and bounded."""
     rng = np.random.default_rng(1)
     P = np.c_[rng.uniform(-0.6, 0.6, 20), rng.uniform(-0.4, 0.4, 20), rng.uniform(1.2, 1.8, 20)]
 
@@ -83,18 +83,34 @@ def test_non_finite_observations_never_produce_a_non_finite_command():
     c = _controller()
     c.calibrate(proj(P, -0.05), proj(P, 0.05))
     L = 12
-    for k in range(200):
-        bad = k % 3 == 0
-        lm_l, lm_r = proj(P[:L], -0.05), proj(P[:L], 0.05)
+    J_true = rng.normal(0, 300, (4, 7))
+    theta = np.zeros(7)
+    lm_l, lm_r = proj(P[:L], -0.05), proj(P[:L], 0.05)
+
+    def obs_at(k, theta, bad=False):
+        x = np.array([320.0, 240.0, 320.0, 240.0]) + J_true @ theta
+        ll, lr = lm_l.copy(), lm_r.copy()
+        tl, tr = x[:2].copy(), x[2:].copy()
         if bad:
-            lm_l[rng.integers(L)] = np.nan
-            lm_r[rng.integers(L)] = np.inf
-        obs = Observation(t=k / 30, theta=rng.normal(0, 0.01, 7), target_left=np.array([320.0, 240.0]) + rng.normal(0, 50, 2),
-                          target_right=np.array([np.nan if bad else 320.0, 240.0]), target_ok=not bad or k % 2 == 0,
-                          landmarks_left=lm_l, landmarks_right=lm_r, landmarks_ok=np.ones(L, dtype=bool))
-        u = c.step(obs)
+            ll[rng.integers(L)] = np.nan
+            lr[rng.integers(L)] = np.inf
+            tr[0] = np.nan
+            tl += rng.normal(0, 50, 2)
+        return Observation(t=k / 30, theta=theta.copy(), target_left=tl, target_right=tr,
+                           target_ok=not bad or k % 2 == 0, landmarks_left=ll, landmarks_right=lr,
+                           landmarks_ok=np.ones(L, dtype=bool))
+
+    k = 0
+    while c.phase == "explore" and k < 200:
+        u = c.step(obs_at(k, theta))
+        theta = theta + u * c.config.dt
+        k += 1
+    assert c.phase == "track"
+    for k in range(k, k + 200):
+        u = c.step(obs_at(k, theta, bad=k % 3 == 0))
         assert u.shape == (7,) and np.isfinite(u).all()
         assert np.all(np.abs(u) <= 2.0 * c.config.u_max + 1e-12)
+        theta = theta + u * c.config.dt
 
 
 def test_soak_keeps_no_per_tick_records_and_flat_memory():

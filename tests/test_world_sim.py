@@ -27,7 +27,10 @@ def _imports(module: str) -> set[str]:
     names = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom):
-            names.add((node.module or "").split(".")[0] if node.level == 0 else (node.module or ""))
+            if node.module:
+                names.add(node.module.split(".")[0] if node.level == 0 else node.module.split(".")[0])
+            else:  # from . import world
+                names.update(a.name for a in node.names)
         elif isinstance(node, ast.Import):
             names.update(a.name.split(".")[0] for a in node.names)
     return names
@@ -139,6 +142,20 @@ def test_live_changes_are_validated_before_anything_changes():
     assert sim.run_config == before
     sim.apply(speed_mm_s=600.0, mode="conventional")
     assert sim.world.config.speed_mm_s == 600.0 and sim.controller.config.mode == "conventional"
+    # latency changes keep the controller's view of the commands in flight equal to the pipeline's
+    while not sim.tracking:
+        sim.tick()
+    for ticks in (3, 1, 0, 2):
+        for _ in range(5):
+            sim.tick()
+        sim.apply(latency_ticks=ticks)
+        assert len(sim._pipeline) == len(sim.controller._pending) == ticks
+        for a, b in zip(sim._pipeline, sim.controller._pending):
+            np.testing.assert_array_equal(a, b)
+        sim.tick()
+        assert len(sim._pipeline) == len(sim.controller._pending) == ticks
+        for a, b in zip(sim._pipeline, sim.controller._pending):
+            np.testing.assert_array_equal(a, b)
 
 
 @pytest.mark.parametrize("path", ["line", "circle", "eight", "random"])
