@@ -454,7 +454,8 @@ class AVSController:
         status.inliers[idx[keep]] = True
         status.rejected = self.rejected.copy()
         if self.rejected.any() and not status.notice:
-            status.notice = f"landmarks {', '.join(map(str, np.flatnonzero(self.rejected)))} rejected: not stationary"
+            ids = np.flatnonzero(self.rejected)
+            status.notice = f"landmark{'s' if len(ids) > 1 else ''} {', '.join(map(str, ids))} rejected: not stationary"
         x_prime = np.concatenate([pts[0][0], pts[1][0]])
         x_bar = np.concatenate([pts[0][1], pts[1][1]])
         resid = float(np.sqrt(np.mean(res[keep] ** 2)))

@@ -645,14 +645,22 @@ class DemoApp:
         x_od = ctrl.x_od
         cv2.drawMarker(out, pt(x_od[i:i + 2]), (60, 220, 60), cv2.MARKER_CROSS, 18, 1, cv2.LINE_AA)
         m = self.sim.last_observation
-        if m is not None:  # tracked landmarks (measured): cyan circles, lost ones grey
+        if m is not None:  # tracked landmarks (measured): cyan circles, lost ones grey,
+            # those the controller rejected as not stationary red, those left out of this fit orange
             uv_all = m.landmarks_left if side == 0 else m.landmarks_right
-            for uv, ok in zip(uv_all, m.landmarks_ok):
-                if finite(uv):
-                    if ok:
-                        cv2.circle(out, pt(uv), 5, (230, 220, 40), 1, cv2.LINE_AA)
-                    else:
-                        cv2.drawMarker(out, pt(uv), (150, 150, 150), cv2.MARKER_TILTED_CROSS, 8, 1, cv2.LINE_AA)
+            rejected = ctrl.status.rejected if ctrl.status.rejected is not None else np.zeros(len(uv_all), bool)
+            inliers = ctrl.status.inliers
+            for j, (uv, ok) in enumerate(zip(uv_all, m.landmarks_ok)):
+                if not finite(uv):
+                    continue
+                if j < len(rejected) and rejected[j]:
+                    cv2.drawMarker(out, pt(uv), (40, 40, 235), cv2.MARKER_TILTED_CROSS, 12, 2, cv2.LINE_AA)
+                elif not ok:
+                    cv2.drawMarker(out, pt(uv), (150, 150, 150), cv2.MARKER_TILTED_CROSS, 8, 1, cv2.LINE_AA)
+                elif inliers is not None and j < len(inliers) and not inliers[j] and ctrl.config.mode == "extended":
+                    cv2.circle(out, pt(uv), 5, (40, 150, 255), 1, cv2.LINE_AA)
+                else:
+                    cv2.circle(out, pt(uv), 5, (230, 220, 40), 1, cv2.LINE_AA)
         rec = self._last_rec
         if rec is not None:
             if finite(rec.x_prime_true[i:i + 2]):  # true VSTIF (truth): white plus
@@ -744,7 +752,8 @@ class DemoApp:
         with self._panel_cams.add_tab("Cameras", viser.Icon.CAMERA):
             self._gui_img_left = gui.add_image(blank, label="left camera", format="jpeg", jpeg_quality=75)
             self._gui_img_right = gui.add_image(blank, label="right camera", format="jpeg", jpeg_quality=75)
-            gui.add_markdown("<small>yellow box: tracked target · cyan: tracked landmarks · green +: desired x_od · "
+            gui.add_markdown("<small>yellow box: tracked target · cyan: tracked landmarks (orange: left out of "
+                             "this fit, red x: rejected as moving, grey x: lost) · green +: desired x_od · "
                              "magenta ring: predicted VSTIF x' · white +: true VSTIF (truth)</small>")
             self._gui_summary = gui.add_markdown("")
         self._panel_plots = gui.add_panel()
