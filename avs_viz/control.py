@@ -35,20 +35,16 @@ from .vstif import VSTIFSplit, fit_transition
 
 
 @dataclass(frozen=True)
-class Observation:
-    """What the controller receives each tick: copies, never views of world state.
+class TrackedFeatures:
+    """What the vision front end reports for one pair of images.
 
     Attributes:
-        t: time [s].
-        theta: measured joint values, (n,) [rad].
         target_left, target_right: tracked target centre in each image, (2,) [px].
         target_ok: the tracker has the target in both images.
         landmarks_left, landmarks_right: tracked landmarks, (L, 2) [px].
         landmarks_ok: per landmark, tracked in both images, (L,).
     """
 
-    t: float
-    theta: np.ndarray
     target_left: np.ndarray
     target_right: np.ndarray
     target_ok: bool
@@ -60,6 +56,20 @@ class Observation:
     def x_o(self) -> np.ndarray:
         """Target feature ``[x1, y1, x2, y2]`` [px]."""
         return np.concatenate([self.target_left, self.target_right])
+
+
+@dataclass(frozen=True, kw_only=True)
+class Observation(TrackedFeatures):
+    """What the controller receives each tick: tracked features, joint values and time;
+    copies, never views of world state.
+
+    Attributes:
+        t: time [s].
+        theta: measured joint values, (n,) [rad].
+    """
+
+    t: float
+    theta: np.ndarray
 
 
 @dataclass(frozen=True)

@@ -24,7 +24,7 @@ import numpy as np
 
 from .config import RunConfig
 from .errors import AVSError, ConfigError
-from .control import AVSController, Observation
+from .control import AVSController, Observation, TrackedFeatures
 from .world import World
 
 
@@ -36,14 +36,7 @@ def _with_noise(uv: np.ndarray, noise_px: float, rng: np.random.Generator) -> np
     return uv + rng.normal(0.0, noise_px, np.shape(uv))
 
 
-@dataclass
-class Measurement:
-    target_left: np.ndarray
-    target_right: np.ndarray
-    target_ok: bool
-    landmarks_left: np.ndarray
-    landmarks_right: np.ndarray
-    landmarks_ok: np.ndarray
+Measurement = TrackedFeatures  # what a vision front end returns
 
 
 class GeometricVision:
