@@ -31,7 +31,7 @@ from .config import MIN_LANDMARKS, ControllerConfig
 from .errors import AVSError, ConfigError
 from .jacobian import BroydenJacobian, JacobianEstimator, RLSJacobian, exploration_moves, jacobian_from_exploration
 from .stereo import StereoRectifier
-from .vstif import VSTIFSplit, fit_transition
+from .vstif import VSTIFSplit, fit_transition, split_with
 
 
 @dataclass(frozen=True)
@@ -384,11 +384,12 @@ class AVSController:
         """VSTIF split with the landmarks qualified as references (paper Sec. 6).
 
         The transition is fitted to every usable landmark; while more than the model's
-        minimum remain, the worst one is dropped if its residual exceeds the gate
+        minimum remain, the worst one is left out if its residual exceeds the gate
         (``landmark_gate_px`` or four robust standard deviations, whichever is larger) and
-        the fit repeated. A landmark dropped on 3 of the last 6 ticks is not stationary:
-        it is rejected for good. With too few landmarks the ``paper`` model (3) stands in;
-        with fewer than 3 there is no VSTIF.
+        the fit repeated. Then the landmark with the largest running mean residual is
+        judged by a fit without it (see ``DRIFT_*``); one that drifts on 3 of the last 6
+        ticks is not stationary and is rejected for good. With too few landmarks the
+        ``paper`` model (3) stands in; with fewer than 3 there is no VSTIF.
         """
         c = self.config
         usable = prev.landmarks_ok & obs.landmarks_ok & ~self.rejected
@@ -412,7 +413,8 @@ class AVSController:
         try:
             while True:
                 tr = fit_transition(ref_k[keep], ref_k1[keep], model)
-                res = np.linalg.norm(tr.apply(ref_k) - ref_k1, axis=1)
+                signed = tr.apply(ref_k) - ref_k1  # (n, 3)
+                res = np.linalg.norm(signed, axis=1)
                 if keep.sum() <= MIN_LANDMARKS[model]:
                     break
                 # 4 sigma, sigma from the median residual norm (1.54 sigma for 3-D Gaussian residuals)
@@ -425,7 +427,6 @@ class AVSController:
             return None
         # qualification: a landmark whose residual keeps pointing the same way is moving,
         # not a reference
-        signed = tr.apply(ref_k) - ref_k1  # (n, 3)
         avg = self._resid_avg
         avg[idx] = (1 - self.DRIFT_ALPHA) * avg[idx] + self.DRIFT_ALPHA * signed
         # a drifter's running mean residual stands out; it also drags the fit (and so the
@@ -445,8 +446,8 @@ class AVSController:
             if drifting[worst]:
                 keep, tr, res = without, tr2, r2
         try:
-            o_k = rect.rectify(prev.x_o[None, :2], prev.x_o[None, 2:])
-            pts = rect.unrectify(np.vstack([tr.apply(o_k), o_k]))
+            resid = float(np.sqrt(np.mean(res[keep] ** 2)))
+            split = split_with(rect, tr, prev.x_o, obs.x_o, resid)
         except ValueError:
             return None
         self._strikes = np.roll(self._strikes, 1, axis=1)
@@ -466,10 +467,7 @@ class AVSController:
         if self.rejected.any() and not status.notice:
             ids = np.flatnonzero(self.rejected)
             status.notice = f"landmark{'s' if len(ids) > 1 else ''} {', '.join(map(str, ids))} rejected: not stationary"
-        x_prime = np.concatenate([pts[0][0], pts[1][0]])
-        x_bar = np.concatenate([pts[0][1], pts[1][1]])
-        resid = float(np.sqrt(np.mean(res[keep] ** 2)))
-        return VSTIFSplit(x_prime, x_prime - prev.x_o, obs.x_o - x_prime, resid, x_prime - x_bar)
+        return split
 
     def _guard(self, theta: np.ndarray, u: np.ndarray) -> np.ndarray:
         """No non-finite or out-of-limit command ever leaves the controller."""

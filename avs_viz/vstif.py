@@ -372,9 +372,20 @@ def split_motion(
     xo_k1 = _as_feature("x_o_k1", x_o_k1)
     ref_k = rectifier.rectify(lm_left_k, lm_right_k)
     ref_k1 = rectifier.rectify(lm_left_k1, lm_right_k1)
-    o_k = rectifier.rectify(xo_k[None, :2], xo_k[None, 2:])
     transition = fit_transition(ref_k, ref_k1, model)
+    return split_with(rectifier, transition, xo_k, xo_k1, transition.residual_px)
+
+
+def split_with(rectifier: StereoRectifier, transition: "Transition", x_o_k, x_o_k1, fit_residual_px: float) -> VSTIFSplit:
+    """The VSTIF split (eqs. 24-27) of a target feature under an already fitted transition.
+
+    Rectifies ``x_o_k``, maps it with ``transition`` and back to both original images, and
+    differences with ``x_o_k`` and ``x_o_k1`` ([x_l, y_l, x_r, y_r] [px] each).
+    """
+    xo_k = np.asarray(x_o_k, dtype=float)
+    xo_k1 = np.asarray(x_o_k1, dtype=float)
+    o_k = rectifier.rectify(xo_k[None, :2], xo_k[None, 2:])
     pts = rectifier.unrectify(np.vstack([transition.apply(o_k), o_k]))
     x_prime = np.concatenate([pts[0][0], pts[1][0]])
     x_bar = np.concatenate([pts[0][1], pts[1][1]])
-    return VSTIFSplit(x_prime, x_prime - xo_k, xo_k1 - x_prime, transition.residual_px, x_prime - x_bar)
+    return VSTIFSplit(x_prime, x_prime - xo_k, xo_k1 - x_prime, fit_residual_px, x_prime - x_bar)
