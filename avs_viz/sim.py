@@ -36,9 +36,6 @@ def _with_noise(uv: np.ndarray, noise_px: float, rng: np.random.Generator) -> np
     return uv + rng.normal(0.0, noise_px, np.shape(uv))
 
 
-Measurement = TrackedFeatures  # what a vision front end returns
-
-
 class GeometricVision:
     """An ideal tracker: true projection plus Gaussian pixel noise; lost outside the image."""
 
@@ -59,7 +56,7 @@ class GeometricVision:
         right = np.vstack([p.landmarks_right, p.calibration_right])[ok_l]
         return self._noisy(left), self._noisy(right)
 
-    def measure(self) -> Measurement:
+    def measure(self) -> TrackedFeatures:
         p = self.world.project()
         t_hidden, lm_hidden = self.world.hidden_masks()
         t_ok = p.target_visible and not t_hidden
@@ -70,7 +67,7 @@ class GeometricVision:
             tl[:] = tr[:] = np.nan
         ll[~lm_ok] = np.nan
         lr[~lm_ok] = np.nan
-        return Measurement(tl, tr, bool(t_ok), ll, lr, lm_ok)
+        return TrackedFeatures(tl, tr, bool(t_ok), ll, lr, lm_ok)
 
 
 class _StereoFeatureTracker:
@@ -199,7 +196,7 @@ class RenderVision:
     def _noisy(self, uv: np.ndarray) -> np.ndarray:
         return _with_noise(uv, self.noise_px, self.rng)
 
-    def measure(self) -> Measurement:
+    def measure(self) -> TrackedFeatures:
         from .tracker import to_gray
 
         self.images = self.render()
@@ -207,7 +204,7 @@ class RenderVision:
         uv_l, ok_l = self.left.track(gl)
         uv_r, ok_r = self.right.track(gr)
         uv_l, uv_r = self._noisy(uv_l), self._noisy(uv_r)
-        return Measurement(uv_l[0].copy(), uv_r[0].copy(), bool(ok_l[0] and ok_r[0]),
+        return TrackedFeatures(uv_l[0].copy(), uv_r[0].copy(), bool(ok_l[0] and ok_r[0]),
                            uv_l[1:].copy(), uv_r[1:].copy(), (ok_l[1:] & ok_r[1:]).copy())
 
 
@@ -365,9 +362,8 @@ class Simulation:
     def observe(self) -> Observation:
         """What the controller gets this tick; also kept as ``last_observation`` (for display)."""
         m = self.vision.measure()
-        obs = Observation(t=self.world.t, theta=self.world.q.copy(), target_left=m.target_left,
-                          target_right=m.target_right, target_ok=m.target_ok, landmarks_left=m.landmarks_left,
-                          landmarks_right=m.landmarks_right, landmarks_ok=m.landmarks_ok)
+        obs = Observation(t=self.world.t, theta=self.world.q.copy(),
+                          **{f.name: getattr(m, f.name) for f in dataclasses.fields(TrackedFeatures)})
         self.last_observation = obs
         return obs
 
