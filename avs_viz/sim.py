@@ -386,7 +386,7 @@ class Simulation:
             w.set_path(new.world.path, np.random.default_rng(self.run_config.seed))
         w.config = new.world
         self.vision.noise_px = new.world.pixel_noise
-        ctrl = {k: v for k, v in changes.items() if k in ("mode", "model", "gain", "rho", "latency_ticks")}
+        ctrl = {k: v for k, v in changes.items() if k in AVSController.LIVE_SETTINGS}
         if ctrl:
             self.controller.set_params(**ctrl)
         ticks = new.controller.latency_ticks
