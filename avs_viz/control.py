@@ -22,16 +22,18 @@ Conventional mode: the estimator gets the whole observed change and ``v_ro = 0``
 
 from __future__ import annotations
 
+import math
 from collections import deque
 from dataclasses import dataclass, replace
+from functools import cached_property
 
 import numpy as np
 
 from .config import MIN_LANDMARKS, ControllerConfig
-from .errors import AVSError, ConfigError
+from .errors import AVSError, ConfigError, TransitionFitError
 from .jacobian import BroydenJacobian, JacobianEstimator, RLSJacobian, exploration_moves, jacobian_from_exploration
 from .stereo import StereoRectifier
-from .vstif import VSTIFSplit, fit_transition, split_with
+from .vstif import VSTIFSplit, _eigh, apply_matrix, fit_matrix, split_rectified
 
 
 @dataclass(frozen=True)
@@ -52,10 +54,12 @@ class TrackedFeatures:
     landmarks_right: np.ndarray
     landmarks_ok: np.ndarray
 
-    @property
+    @cached_property
     def x_o(self) -> np.ndarray:
-        """Target feature ``[x1, y1, x2, y2]`` [px]."""
-        return np.concatenate([self.target_left, self.target_right])
+        """Target feature ``[x1, y1, x2, y2]`` [px] (read-only)."""
+        x = np.concatenate([self.target_left, self.target_right])
+        x.setflags(write=False)
+        return x
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -102,48 +106,68 @@ class TargetMotionFilter:
         self.R = meas_noise_px**2
         q = accel_px_s2**2
         self.Q = q * np.array([[dt**4 / 4, dt**3 / 2], [dt**3 / 2, dt**2]])
+        self._q = tuple(float(v) for v in self.Q.flat[[0, 1, 3]])  # Q00, Q01, Q11
         self.gate = gate
         self.reset()
 
+    # The state is four coordinates of two numbers each: plain Python floats, one pass per
+    # coordinate, cost a tenth of the numpy calls the same arithmetic would take.
     def reset(self) -> None:
-        self.s_meas = np.zeros(self.m)
-        self.x = np.zeros((self.m, 2))  # per coordinate: position [px], velocity [px/s]
-        self.P = np.tile(np.diag([self.R, 1e4]), (self.m, 1, 1))
+        m = self.m
+        self._s = [0.0] * m  # accumulated measurement per coordinate [px]
+        self._x = [[0.0, 0.0] for _ in range(m)]  # position [px], velocity [px/s]
+        self._P = [[self.R, 0.0, 1e4] for _ in range(m)]  # P00, P01 (= P10), P11
         self.n = 0
 
     @property
+    def s_meas(self) -> np.ndarray:
+        """Accumulated target motion, (m,) [px]."""
+        return np.array(self._s)
+
+    @property
+    def x(self) -> np.ndarray:
+        """Per coordinate: position [px] and velocity [px/s], (m, 2)."""
+        return np.array(self._x)
+
+    @property
+    def P(self) -> np.ndarray:
+        """Per coordinate: the state covariance, (m, 2, 2)."""
+        return np.array([[[p00, p01], [p01, p11]] for p00, p01, p11 in self._P])
+
+    @property
     def velocity(self) -> np.ndarray:
-        return self.x[:, 1].copy() if self.n >= 2 else np.zeros(self.m)
+        return np.array([x[1] for x in self._x]) if self.n >= 2 else np.zeros(self.m)
 
     def update(self, dx_target: np.ndarray) -> np.ndarray:
         """Fold in one step's target motion [px]; returns the velocity estimate [px/s]."""
-        s_prev = self.s_meas
-        self.s_meas = self.s_meas + dx_target
         dt = self.dt
-        # predict
-        x = self.x
-        x[:, 0] += dt * x[:, 1]
-        P = self.P
-        P00 = P[:, 0, 0] + 2 * dt * P[:, 0, 1] + dt * dt * P[:, 1, 1] + self.Q[0, 0]
-        P01 = P[:, 0, 1] + dt * P[:, 1, 1] + self.Q[0, 1]
-        P11 = P[:, 1, 1] + self.Q[1, 1]
-        y = self.s_meas - x[:, 0]
-        S = P00 + self.R
-        burst = (y * y / S > self.gate**2) & (self.n >= 2)
-        K0 = P00 / S
-        K1 = P01 / S
-        x[:, 0] += K0 * y
-        x[:, 1] += K1 * y
-        P[:, 0, 0] = (1 - K0) * P00
-        P[:, 0, 1] = P[:, 1, 0] = (1 - K0) * P01
-        P[:, 1, 1] = P11 - K1 * P01
-        if np.any(burst):
-            # manoeuvre (a reversal): restart those coordinates from the last two measurements,
-            # x = (s, (s - s_prev) / dt), so the feed-forward turns round at once
-            R = self.R
-            x[burst, 0] = self.s_meas[burst]
-            x[burst, 1] = (self.s_meas[burst] - s_prev[burst]) / dt
-            P[burst] = np.array([[R, R / dt], [R / dt, 2 * R / dt**2]])
+        R = self.R
+        q00, q01, q11 = self._q
+        gate2 = self.gate**2
+        check = self.n >= 2
+        for i, dx in enumerate(dx_target.tolist()):
+            s_prev = self._s[i]
+            s = s_prev + dx
+            self._s[i] = s
+            x = self._x[i]
+            P = self._P[i]
+            # predict
+            x0 = x[0] + dt * x[1]
+            P00 = P[0] + 2 * dt * P[1] + dt * dt * P[2] + q00
+            P01 = P[1] + dt * P[2] + q01
+            P11 = P[2] + q11
+            y = s - x0
+            S = P00 + R
+            K0 = P00 / S
+            K1 = P01 / S
+            if check and y * y / S > gate2:
+                # manoeuvre (a reversal): restart this coordinate from the last two
+                # measurements, x = (s, (s - s_prev) / dt), so the feed-forward turns round at once
+                x[0], x[1] = s, (s - s_prev) / dt
+                P[0], P[1], P[2] = R, R / dt, 2 * R / dt**2
+            else:
+                x[0], x[1] = x0 + K0 * y, x[1] + K1 * y
+                P[0], P[1], P[2] = (1 - K0) * P00, (1 - K0) * P01, P11 - K1 * P01
         self.n += 1
         return self.velocity
 
@@ -203,11 +227,16 @@ class AVSController:
         rect = StereoRectifier.from_correspondences(pts_left, pts_right, image_size=self.image_size,
                                                     max_residual_px=max_residual_px)
         self.rectifier = rect
+        self._rect_cache = None
         return rect
 
     def _init_landmark_state(self, n_landmarks: int) -> None:
         self.rejected = np.zeros(n_landmarks, dtype=bool)
-        self._strikes = np.zeros((n_landmarks, 6), dtype=bool)
+        self._any_rejected = False
+        self._strikes = np.zeros((n_landmarks, self.DRIFT_WINDOW), dtype=bool)
+        self._strike_col = 0
+        self._last_strike = -10**9
+        self._n_judged = 0
         self._resid_avg = np.zeros((n_landmarks, 3))
 
     def _restart(self) -> None:
@@ -223,6 +252,8 @@ class AVSController:
         self._coast = 0
         self._fallback = False
         self.rejected: np.ndarray | None = None
+        self._rect_cache: tuple | None = None
+        self._guard_for = None
         self.filter.reset()
         self.status = ControllerStatus("explore", self.config.mode, self.config.model, np.zeros((self.m, self.n)),
                                        None, np.zeros(self.m), np.zeros(self.n), 0)
@@ -380,6 +411,26 @@ class AVSController:
         miss = np.linalg.norm(split.dx_self_epipolar - dx_expected)
         return bool(np.isfinite(miss) and miss <= 5.0 + 0.5 * np.linalg.norm(dx_expected))
 
+    def _rectified(self, obs: Observation) -> tuple[np.ndarray, np.ndarray]:
+        """Rectified landmarks and target of ``obs``, (L+1, 3) (target last), and which rows
+        are usable, (L+1,) (the target's row always: the caller checks it). Each observation
+        is rectified once: this tick's result is kept for the next tick's ``prev``."""
+        cached = self._rect_cache
+        if cached is not None and cached[0] is obs:
+            return cached[1], cached[2]
+        n_lm = len(obs.landmarks_ok)
+        px = np.empty((n_lm + 1, 4))
+        px[:n_lm, :2] = obs.landmarks_left
+        px[:n_lm, 2:] = obs.landmarks_right
+        px[n_lm, :2] = obs.target_left
+        px[n_lm, 2:] = obs.target_right
+        q = self.rectifier.xyd(px)  # a NaN pixel gives a NaN row
+        ok = np.isfinite(q.sum(axis=1))
+        ok[:n_lm] &= obs.landmarks_ok
+        ok[n_lm] = True
+        self._rect_cache = (obs, q, ok)
+        return q, ok
+
     def _split(self, prev: Observation, obs: Observation):
         """VSTIF split with the landmarks qualified as references (paper Sec. 6).
 
@@ -390,84 +441,111 @@ class AVSController:
         judged by a fit without it (see ``DRIFT_*``); one that drifts on 3 of the last 6
         ticks is not stationary and is rejected for good. With too few landmarks the
         ``paper`` model (3) stands in; with fewer than 3 there is no VSTIF.
+
+        Per tick this is one rectification (the previous observation's is kept), one
+        transition fit (more only when a landmark is left out or judged) and a few dozen
+        small numpy operations; the landmark bookkeeping runs on Python lists.
         """
         c = self.config
-        usable = prev.landmarks_ok & obs.landmarks_ok & ~self.rejected
-        usable &= np.isfinite(prev.landmarks_left).all(1) & np.isfinite(obs.landmarks_left).all(1)
-        usable &= np.isfinite(prev.landmarks_right).all(1) & np.isfinite(obs.landmarks_right).all(1)
-        idx = np.flatnonzero(usable)
+        q_prev, ok_prev = self._rectified(prev)
+        q_obs, ok_obs = self._rectified(obs)
+        usable = ok_prev & ok_obs
+        usable[:-1] &= ~self.rejected
+        sel = np.flatnonzero(usable)  # usable landmarks, then the target (always last)
+        idx = sel[:-1]
+        n = len(idx)
         status = self.status
         model = c.model
-        self._fallback = len(idx) < MIN_LANDMARKS[model]
+        min_lm = MIN_LANDMARKS[model]
+        self._fallback = n < min_lm
         if self._fallback:
             model = "paper"
-            if len(idx) < MIN_LANDMARKS["paper"]:
-                status.landmarks_used = len(idx)
+            min_lm = MIN_LANDMARKS[model]
+            if n < min_lm:
+                status.landmarks_used = n
                 return None
-            status.notice = (f"only {len(idx)} usable landmarks: the {c.model} model falls back to the paper's 3x3 "
+            status.notice = (f"only {n} usable landmarks: the {c.model} model falls back to the paper's 3x3 "
                              "model, Jacobian frozen")
-        rect = self.rectifier
-        ref_k = rect.rectify(prev.landmarks_left[idx], prev.landmarks_right[idx])
-        ref_k1 = rect.rectify(obs.landmarks_left[idx], obs.landmarks_right[idx])
-        keep = np.ones(len(idx), dtype=bool)
+        p0 = q_prev[sel]  # (n + 1, 3): landmarks at k, target at k
+        p1 = q_obs[sel]
+        q0, q1 = p0[:-1], p1[:-1]
+
+        def fit(rows):
+            """The fit to landmarks ``rows`` (all when None): matrix, prediction of every row
+            of p0, signed residuals (n, 3) and their norms (a list)."""
+            m = fit_matrix(model, q0, q1) if rows is None else fit_matrix(model, q0[rows], q1[rows])
+            pred = apply_matrix(model, m, p0)
+            signed = pred[:-1] - q1
+            return m, pred, signed, np.sqrt((signed * signed).sum(axis=1)).tolist()
+
+        kept = list(range(n))
         try:
-            while True:
-                tr = fit_transition(ref_k[keep], ref_k1[keep], model)
-                signed = tr.apply(ref_k) - ref_k1  # (n, 3)
-                res = np.linalg.norm(signed, axis=1)
-                if keep.sum() <= MIN_LANDMARKS[model]:
-                    break
+            tr, pred, signed, res = fit(None)
+            while len(kept) > min_lm:
                 # 4 sigma, sigma from the median residual norm (1.54 sigma for 3-D Gaussian residuals)
-                gate = max(c.landmark_gate_px, 4.0 / 1.54 * float(np.median(res[keep])))
-                worst = int(np.argmax(np.where(keep, res, -np.inf)))
+                gate = max(c.landmark_gate_px, 4.0 / 1.54 * _median([res[i] for i in kept]))
+                worst = max(kept, key=res.__getitem__)
                 if res[worst] <= gate:
                     break
-                keep[worst] = False
-        except ValueError:
+                kept.remove(worst)
+                tr, pred, signed, res = fit(kept)
+        except TransitionFitError:
             return None
         # qualification: a landmark whose residual keeps pointing the same way is moving,
         # not a reference
         avg = self._resid_avg
-        avg[idx] = (1 - self.DRIFT_ALPHA) * avg[idx] + self.DRIFT_ALPHA * signed
+        avg_idx = (1 - self.DRIFT_ALPHA) * avg[idx] + self.DRIFT_ALPHA * signed
+        avg[idx] = avg_idx
         # a drifter's running mean residual stands out; it also drags the fit (and so the
         # others' residuals) along, so the worst suspect is judged by a fit without it
-        norms = np.linalg.norm(avg[idx], axis=1)
-        drifting = np.zeros(len(idx), dtype=bool)
-        worst = int(np.argmax(np.where(keep, norms, -np.inf)))
-        if norms[worst] > self.DRIFT_FLOOR_PX and keep.sum() > MIN_LANDMARKS[model] + 1:
-            without = keep.copy()
-            without[worst] = False
+        norms = np.sqrt((avg_idx * avg_idx).sum(axis=1)).tolist()
+        drifter = None
+        worst = max(kept, key=norms.__getitem__)
+        if norms[worst] > self.DRIFT_FLOOR_PX and len(kept) > min_lm + 1:
+            without = [i for i in kept if i != worst]
             try:
-                tr2 = fit_transition(ref_k[without], ref_k1[without], model)
-                r2 = np.linalg.norm(tr2.apply(ref_k) - ref_k1, axis=1)
-                drifting[worst] = r2[worst] > max(self.DRIFT_FLOOR_PX, self.DRIFT_RATIO * float(np.median(r2[without])))
-            except ValueError:
+                tr2, pred2, _, r2 = fit(without)
+                if r2[worst] > max(self.DRIFT_FLOOR_PX, self.DRIFT_RATIO * _median([r2[i] for i in without])):
+                    drifter = int(idx[worst])
+                    kept, tr, pred, res = without, tr2, pred2, r2
+            except TransitionFitError:
                 pass
-            if drifting[worst]:
-                keep, tr, res = without, tr2, r2
-        try:
-            resid = float(np.sqrt(np.mean(res[keep] ** 2)))
-            split = split_with(rect, tr, prev.x_o, obs.x_o, resid)
-        except ValueError:
+        resid = math.sqrt(sum(res[i] * res[i] for i in kept) / len(kept))
+        if not np.isfinite(pred[-1]).all():
             return None
-        self._strikes = np.roll(self._strikes, 1, axis=1)
-        self._strikes[:, 0] = False
-        self._strikes[idx[drifting], 0] = True
-        newly = (self._strikes.sum(axis=1) >= 3) & ~self.rejected
-        # at most a quarter of the landmarks are ever given up as drifting
-        if newly.any() and (self.rejected | newly).sum() <= max(1, len(self.rejected) // 4):
-            self.rejected |= newly
-            # the others' running residuals were measured against fits the drifter dragged
-            self._resid_avg[:] = 0.0
-            self._strikes[:] = False
-        status.landmarks_used = int(keep.sum())
-        status.inliers = np.zeros(len(usable), dtype=bool)
-        status.inliers[idx[keep]] = True
+        split = split_rectified(self.rectifier, pred[-1:], p0[-1:], prev.x_o, obs.x_o, resid)
+        self._note_drifter(drifter)
+        status.landmarks_used = len(kept)
+        inliers = np.zeros(len(self.rejected), dtype=bool)
+        inliers[idx[kept]] = True
+        status.inliers = inliers
         status.rejected = self.rejected.copy()
-        if self.rejected.any() and not status.notice:
+        if self._any_rejected and not status.notice:
             ids = np.flatnonzero(self.rejected)
             status.notice = f"landmark{'s' if len(ids) > 1 else ''} {', '.join(map(str, ids))} rejected: not stationary"
         return split
+
+    #: ticks a drift judgement counts for (a landmark drifting on 3 of them is rejected)
+    DRIFT_WINDOW = 6
+
+    def _note_drifter(self, drifter: int | None) -> None:
+        """Record this tick's drift judgement; reject a landmark that drifted on 3 of the
+        last ``DRIFT_WINDOW`` ticks (at most a quarter of the landmarks are ever given up)."""
+        self._strike_col = (self._strike_col + 1) % self.DRIFT_WINDOW
+        self._strikes[:, self._strike_col] = False
+        if drifter is not None:
+            self._strikes[drifter, self._strike_col] = True
+            self._last_strike = self._n_judged
+        self._n_judged += 1
+        if self._n_judged - self._last_strike > self.DRIFT_WINDOW:
+            return  # no strike left in the window
+        newly = (self._strikes.sum(axis=1) >= 3) & ~self.rejected
+        if newly.any() and (self.rejected | newly).sum() <= max(1, len(self.rejected) // 4):
+            self.rejected |= newly
+            self._any_rejected = True
+            # the others' running residuals were measured against fits the drifter dragged
+            self._resid_avg[:] = 0.0
+            self._strikes[:] = False
 
     def _guard(self, theta: np.ndarray, u: np.ndarray) -> np.ndarray:
         """No non-finite or out-of-limit command ever leaves the controller."""
@@ -475,16 +553,29 @@ class AVSController:
         if u.shape != (self.n,) or not np.isfinite(u).all():
             self.status.notice = "non-finite command suppressed"
             return np.zeros(self.n)
-        lim = self.limits
-        vmax = self.config.u_max * np.asarray(lim.velocity)
-        scale = np.max(np.abs(u) / vmax)
+        c = self.config
+        if self._guard_for is not c:
+            lim = self.limits
+            vmax = c.u_max * np.asarray(lim.velocity)
+            # do not drive further into a joint limit (margin covers the pipeline latency)
+            margin = 0.02 + vmax * c.dt * (c.latency_ticks + 1)
+            self._guard_for = c
+            self._guard_lims = (1.0 / vmax, lim.upper - margin, lim.lower + margin)
+        inv_vmax, hi, lo = self._guard_lims
+        scale = (np.abs(u) * inv_vmax).max()
         if scale > 1.0:
             u = u / scale
-        # do not drive further into a joint limit (margin covers the pipeline latency)
-        margin = 0.02 + vmax * self.config.dt * (self.config.latency_ticks + 1)
-        u = np.where((theta >= lim.upper - margin) & (u > 0), 0.0, u)
-        u = np.where((theta <= lim.lower + margin) & (u < 0), 0.0, u)
+        stop = ((theta >= hi) & (u > 0)) | ((theta <= lo) & (u < 0))
+        if stop.any():
+            u = np.where(stop, 0.0, u)
         return u
+
+
+def _median(values: list[float]) -> float:
+    """The median of a short list of floats (as ``np.median``, without its overhead)."""
+    v = sorted(values)
+    h = len(v) // 2
+    return v[h] if len(v) % 2 else (v[h - 1] + v[h]) / 2
 
 
 def servo_command(c: ControllerConfig, J: np.ndarray, x_od: np.ndarray, x_o: np.ndarray, theta: np.ndarray,
@@ -518,7 +609,8 @@ def servo_command(c: ControllerConfig, J: np.ndarray, x_od: np.ndarray, x_o: np.
     J_pinv = damped_pinv(J, c.damping)
     u = J_pinv @ (c.gain * (x_od - x_pred) - v)
     if c.null_gain > 0 and theta_home is not None:
-        u += (np.eye(n) - J_pinv @ J) @ (c.null_gain * (theta_home - theta))
+        w = c.null_gain * (theta_home - theta)
+        u += w - J_pinv @ (J @ w)  # (I - J^+ J) w
     return u, v.copy()
 
 
@@ -531,7 +623,26 @@ def damped_pinv(J: np.ndarray, damping: float) -> np.ndarray:
     keep their exact inverse (the feed-forward is not attenuated there); weak ones (the
     depth direction of a 10 cm stereo baseline, the near-duplicate rows ``y1 ~ y2``) are
     suppressed instead of amplifying noise.
+
+    With ``J J^T = U diag(sigma^2) U^T`` (``m <= n``) that is
+    :math:`J^T U \\, \\mathrm{diag}(1 / \\max(\\sigma^2, \\epsilon^2)) \\, U^T`: one ``m x m``
+    eigendecomposition, a third of the cost of the SVD. Squaring loses nothing that is kept:
+    the eigenvalues carry an absolute error of ~1e-16 sigma_max^2, and every kept one is at
+    least ``eps^2``. Below ``damping = 1e-4`` (eps^2 < 1e-8 sigma_max^2) the SVD is used.
     """
+    m, n = J.shape
+    if damping < 1e-4 or m > n:
+        return _damped_pinv_svd(J, damping)
+    JJt = J @ J.T
+    lam, U = _eigh(JJt)
+    if not lam[-1] > 0:
+        return np.zeros((n, m))
+    w = np.maximum(lam, damping * damping * lam[-1])
+    return J.T @ ((U / w) @ U.T)
+
+
+def _damped_pinv_svd(J: np.ndarray, damping: float) -> np.ndarray:
+    """:func:`damped_pinv` by the SVD of ``J``."""
     U, s, Vt = np.linalg.svd(J, full_matrices=False)
     if s.size == 0 or not s[0] > 0:
         return np.zeros((J.shape[1], J.shape[0]))

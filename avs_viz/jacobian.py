@@ -120,7 +120,7 @@ class RLSJacobian(JacobianEstimator):
         # a[:, None] * b is np.outer(a, b) without its argument handling
         J_new = self.J + (dx - self.J @ dtheta)[:, None] * Pd / s
         P_new = (P - Pd[:, None] * Pd / s) / self.rho
-        P_new = 0.5 * (P_new + P_new.T)
+        # P stays exactly symmetric: P0 is, and every term above is (Pd_i Pd_j = Pd_j Pd_i)
         tr = P_new.trace()
         if not np.isfinite(tr) or tr <= 0:
             return None

@@ -375,13 +375,31 @@ class StereoRectifier:
             H_inv = np.linalg.inv(H)
             H_inv.setflags(write=False)
             object.__setattr__(self, f"_{name}_inv", H_inv)
-        # the operands of _apply_h, sliced once: rectify and unrectify run several times a
-        # tick, where numpy's per-call overhead (not the arithmetic) is the cost
-        ops = tuple((H[:, :2].T, H[:, 2]) for H in (self.H_left, self.H_right, self._H_left_inv, self._H_right_inv))
+        # Both images' homographies as one block operator each way: rectify and unrectify
+        # run several times a tick, where numpy's per-call overhead (not the arithmetic) is
+        # the cost. Forward: [x_l, y_l, x_r, y_r] @ fwd + fwd_b = [H_l x_l, H_r x_r] (6,).
+        fwd = np.zeros((4, 6))
+        fwd[0:2, 0:3] = self.H_left[:, :2].T
+        fwd[2:4, 3:6] = self.H_right[:, :2].T
+        fwd_b = np.concatenate([self.H_left[:, 2], self.H_right[:, 2]])
+        # (x'_l, x'_l/w, ..) -> (x, (y'_l + y'_r)/2, x'_l - x'_r): exact (one rounding each)
+        to_xyd = np.zeros((6, 3))
+        to_xyd[0, 0] = to_xyd[0, 2] = 1.0
+        to_xyd[1, 1] = to_xyd[4, 1] = 0.5
+        to_xyd[3, 2] = -1.0
+        # Inverse: (x, y, d) -> (x, y, x - d, y) (exact), then the inverse homographies.
+        split = np.array([[1.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 1.0], [0.0, 0.0, -1.0, 0.0]])
+        inv = np.zeros((4, 6))
+        inv[0:2, 0:3] = self._H_left_inv[:, :2].T
+        inv[2:4, 3:6] = self._H_right_inv[:, :2].T
+        inv_b = np.concatenate([self._H_left_inv[:, 2], self._H_right_inv[:, 2]])
+        ops = (fwd, fwd_b, to_xyd, split, inv, inv_b)
+        for a in ops:
+            a.setflags(write=False)
         object.__setattr__(self, "_ops", ops)  # not a field
 
-    def _homogeneous_pair(self, pts_left, pts_right) -> np.ndarray:
-        """``[H_l x_l, H_r x_r]`` before the division, (N, 2, 3), as ``_apply_h`` computes them.
+    def _homogeneous(self, pts_left, pts_right) -> np.ndarray:
+        """``[H_l x_l, H_r x_r]`` before the division, (N, 2, 3).
 
         Validation costs as much as the arithmetic here, so finiteness is checked once, on
         the sum of the products: a NaN or inf in the input always reaches it. Only if the
@@ -394,21 +412,65 @@ class StereoRectifier:
             pl = _as_points("pts_left", pl)
             pr = _as_points("pts_right", pr)
             raise RectificationError(f"pts_left {pl.shape} and pts_right {pr.shape} differ in shape")
-        (Al, bl), (Ar, br) = self._ops[0], self._ops[1]
-        h = np.empty((len(pl), 2, 3))
-        np.matmul(pl, Al, out=h[:, 0])
-        np.matmul(pr, Ar, out=h[:, 1])
-        h[:, 0] += bl
-        h[:, 1] += br
+        h = np.concatenate((pl, pr), axis=1) @ self._ops[0]
+        h += self._ops[1]
         if not math.isfinite(h.sum()):
             _as_points("pts_left", pl)
             _as_points("pts_right", pr)
+        h = h.reshape(-1, 2, 3)
+        h[:, :, :2] /= h[:, :, 2:]
         return h
 
-    def _rectify_each(self, pts_left, pts_right) -> tuple[np.ndarray, np.ndarray]:
-        h = self._homogeneous_pair(pts_left, pts_right)
-        h[:, :, :2] /= h[:, :, 2:]
-        return h[:, 0, :2], h[:, 1, :2]
+    def xyd(self, pixels: np.ndarray) -> np.ndarray:
+        """Rectified ``(x, y, d)`` of stacked correspondences ``[x_l, y_l, x_r, y_r]``, (N, 4)
+        float64 -> (N, 3), unchecked: a row with a NaN gives a NaN row. The per-tick form
+        of :meth:`rectify` for callers that validate their own input."""
+        h = pixels @ self._ops[0]
+        h += self._ops[1]
+        hv = h.reshape(-1, 2, 3)
+        hv[:, :, :2] /= hv[:, :, 2:]
+        return h @ self._ops[2]
+
+    def pixels(self, xyd: np.ndarray) -> np.ndarray:
+        """Original pixels ``[x_l, y_l, x_r, y_r]``, (N, 4), of rectified ``(x, y, d)``, (N, 3)
+        float64, unchecked: the per-tick form of :meth:`unrectify`."""
+        h = (xyd @ self._ops[3]) @ self._ops[4]
+        h += self._ops[5]
+        hv = h.reshape(-1, 2, 3)
+        return (hv[:, :, :2] / hv[:, :, 2:]).reshape(-1, 4)
+
+    def rectify(self, pts_left, pts_right) -> np.ndarray:
+        """Rectified ``(x, y, d)`` of correspondences (eq. 14).
+
+        Args:
+            pts_left, pts_right: pixels in the original images, (N, 2) each.
+
+        Returns:
+            (N, 3): ``x = x'_l``, ``y = (y'_l + y'_r) / 2``, ``d = x'_l - x'_r`` [rectified px].
+        """
+        return self._homogeneous(pts_left, pts_right).reshape(-1, 6) @ self._ops[2]
+
+    def row_residual(self, pts_left, pts_right) -> np.ndarray:
+        """``|y'_l - y'_r|`` of correspondences, (N,) [rectified px]; 0 on the epipolar geometry."""
+        h = self._homogeneous(pts_left, pts_right)
+        return np.abs(h[:, 0, 1] - h[:, 1, 1])
+
+    def unrectify(self, xyd) -> tuple[np.ndarray, np.ndarray]:
+        """Original pixels of rectified points (inverse of :meth:`rectify`, eq. 25).
+
+        Left: :math:`H_l^{-1} (x, y, 1)`; right: :math:`H_r^{-1} (x - d, y, 1)`.
+
+        Args:
+            xyd: rectified ``(x, y, d)``, (N, 3).
+
+        Returns:
+            ``(pts_left, pts_right)``: (N, 2) each [px].
+        """
+        q = np.asarray(xyd, dtype=float)
+        if q.ndim != 2 or q.shape[1] != 3:
+            raise RectificationError(f"xyd must have shape (N, 3), got {q.shape}")
+        px = self.pixels(q)
+        return px[:, :2], px[:, 2:]
 
     @classmethod
     def from_correspondences(
@@ -498,48 +560,3 @@ class StereoRectifier:
             )
         return cls(F, H_left, H_right, image_size, residual, inliers)
 
-    def rectify(self, pts_left, pts_right) -> np.ndarray:
-        """Rectified ``(x, y, d)`` of correspondences (eq. 14).
-
-        Args:
-            pts_left, pts_right: pixels in the original images, (N, 2) each.
-
-        Returns:
-            (N, 3): ``x = x'_l``, ``y = (y'_l + y'_r) / 2``, ``d = x'_l - x'_r`` [rectified px].
-        """
-        l, r = self._rectify_each(pts_left, pts_right)
-        out = np.empty((len(l), 3))
-        out[:, 0] = l[:, 0]
-        np.add(l[:, 1], r[:, 1], out=out[:, 1])
-        out[:, 1] *= 0.5
-        np.subtract(l[:, 0], r[:, 0], out=out[:, 2])
-        return out
-
-    def row_residual(self, pts_left, pts_right) -> np.ndarray:
-        """``|y'_l - y'_r|`` of correspondences, (N,) [rectified px]; 0 on the epipolar geometry."""
-        l, r = self._rectify_each(pts_left, pts_right)
-        return np.abs(l[:, 1] - r[:, 1])
-
-    def unrectify(self, xyd) -> tuple[np.ndarray, np.ndarray]:
-        """Original pixels of rectified points (inverse of :meth:`rectify`, eq. 25).
-
-        Left: :math:`H_l^{-1} (x, y, 1)`; right: :math:`H_r^{-1} (x - d, y, 1)`.
-
-        Args:
-            xyd: rectified ``(x, y, d)``, (N, 3).
-
-        Returns:
-            ``(pts_left, pts_right)``: (N, 2) each [px].
-        """
-        q = np.asarray(xyd, dtype=float)
-        if q.ndim != 2 or q.shape[1] != 3:
-            raise RectificationError(f"xyd must have shape (N, 3), got {q.shape}")
-        (Al, bl), (Ar, br) = self._ops[2], self._ops[3]
-        left = q[:, :2] @ Al
-        left += bl
-        right_rect = np.empty((len(q), 2))  # (x - d, y)
-        np.subtract(q[:, 0], q[:, 2], out=right_rect[:, 0])
-        right_rect[:, 1] = q[:, 1]
-        right = right_rect @ Ar
-        right += br
-        return left[:, :2] / left[:, 2:3], right[:, :2] / right[:, 2:3]

@@ -250,6 +250,20 @@ def _fit(ref_k, ref_k1, model: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     return fitter(q0, q1), q0, q1
 
 
+def fit_matrix(model: str, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
+    """The transition matrix of ``model`` fitted to rectified landmarks ``q0`` -> ``q1``, (L, 3)
+    float64 each, finite and at least :data:`MIN_LANDMARKS` of them: the per-tick form of
+    :func:`fit_transition` for callers that validate their own input. Raises
+    ``TransitionFitError`` on degenerate landmarks."""
+    return _FITTERS[model](q0, q1)
+
+
+def apply_matrix(model: str, matrix: np.ndarray, q: np.ndarray) -> np.ndarray:
+    """Points at k, (M, 3) float64, mapped to k+1 by a fitted ``matrix`` (unchecked form of
+    :meth:`Transition.apply`)."""
+    return _apply(model, matrix, q)
+
+
 @dataclass(frozen=True, eq=False)
 class Transition:
     """A fitted stationary-point transition from step k to step k+1.
@@ -385,7 +399,14 @@ def split_with(rectifier: StereoRectifier, transition: "Transition", x_o_k, x_o_
     xo_k = np.asarray(x_o_k, dtype=float)
     xo_k1 = np.asarray(x_o_k1, dtype=float)
     o_k = rectifier.rectify(xo_k[None, :2], xo_k[None, 2:])
-    pts = rectifier.unrectify(np.vstack([transition.apply(o_k), o_k]))
-    x_prime = np.concatenate([pts[0][0], pts[1][0]])
-    x_bar = np.concatenate([pts[0][1], pts[1][1]])
-    return VSTIFSplit(x_prime, x_prime - xo_k, xo_k1 - x_prime, fit_residual_px, x_prime - x_bar)
+    return split_rectified(rectifier, transition.apply(o_k), o_k, xo_k, xo_k1, fit_residual_px)
+
+
+def split_rectified(rectifier: StereoRectifier, o_k1_pred: np.ndarray, o_k: np.ndarray, x_o_k: np.ndarray,
+                    x_o_k1: np.ndarray, fit_residual_px: float) -> VSTIFSplit:
+    """The VSTIF split from the rectified target at k, ``o_k`` (1, 3), and its stationary
+    prediction at k+1, ``o_k1_pred`` (1, 3): both back to the original images (eq. 25),
+    differenced with ``x_o_k`` and ``x_o_k1`` ((4,) float64 each, unchecked)."""
+    px = rectifier.pixels(np.concatenate((o_k1_pred, o_k)))
+    x_prime = px[0]
+    return VSTIFSplit(x_prime, x_prime - x_o_k, x_o_k1 - x_prime, fit_residual_px, x_prime - px[1])
