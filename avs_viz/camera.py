@@ -37,26 +37,42 @@ _LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
 _LAST_ROW.setflags(write=False)
 
 
-def _project_points(fcc: tuple, T_world_cam: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """:meth:`PinholeCamera.project` for float (N, 3) points, ``fcc = (f, cx, cy, [cx, cy])``.
-
-    The same arithmetic (bit for bit) as ``inv_T`` followed by ``K``: ``p_c = p R_cw^T +
-    t_cw``, ``u = f x / z + c_x``, with a third of the small numpy calls (it runs several
-    times a tick). ``R_cw`` is laid out as in ``inv_T``: numpy's vector-matrix product for N = 1
-    rounds differently for a differently strided matrix.
-    """
+def world_to_cam(T_world_cam: np.ndarray) -> np.ndarray:
+    """``[R_cw | t_cw]`` (3, 4) of a camera pose: ``p_c = R_cw p + t_cw``. Laid out as in
+    ``inv_T`` (numpy's vector-matrix product for N = 1 rounds differently for a differently
+    strided matrix)."""
     R = T_world_cam[:3, :3]
     cw = np.empty((3, 4))
     cw[:, :3] = R.T
     cw[:, 3] = -R.T @ T_world_cam[:3, 3]
+    return cw
+
+
+def project_cw(fcc: tuple, cw: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Pixels and depths of float (N, 3) points seen by a camera ``cw = world_to_cam(T)``,
+    ``fcc = (f, cx, cy, [cx, cy])``: ``p_c = p R_cw^T + t_cw``, ``u = f x / z + c_x``.
+
+    ``cw`` (3k, 4) stacks k cameras: then ``uv`` is (N, k, 2) and ``z`` (N, k).
+    """
     pc = p @ cw[:, :3].T
     pc += cw[:, 3]
+    if len(cw) > 3:
+        pc = pc.reshape(len(p), -1, 3)
     f, c = fcc[0], fcc[3]
     with np.errstate(divide="ignore", invalid="ignore"):
-        uv = np.multiply(pc[:, :2], f)
-        uv /= pc[:, 2:]
+        uv = np.multiply(pc[..., :2], f)
+        uv /= pc[..., 2:]
     uv += c
-    return uv, pc[:, 2]
+    return uv, pc[..., 2]
+
+
+def _project_points(fcc: tuple, T_world_cam: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """:meth:`PinholeCamera.project` for float (N, 3) points.
+
+    The same arithmetic (bit for bit) as ``inv_T`` followed by ``K``, with a third of the
+    small numpy calls (it runs several times a tick).
+    """
+    return project_cw(fcc, world_to_cam(T_world_cam), p)
 
 
 @dataclass(frozen=True)
@@ -109,10 +125,10 @@ class PinholeCamera:
         """Mask of points in front of the camera and inside the image by ``margin`` [px]."""
         return (
             (z > 1e-6)
-            & (uv[:, 0] >= margin)
-            & (uv[:, 0] <= self.width - 1 - margin)
-            & (uv[:, 1] >= margin)
-            & (uv[:, 1] <= self.height - 1 - margin)
+            & (uv[..., 0] >= margin)
+            & (uv[..., 0] <= self.width - 1 - margin)
+            & (uv[..., 1] >= margin)
+            & (uv[..., 1] <= self.height - 1 - margin)
         )
 
 

@@ -15,6 +15,7 @@ metrics skip ``settle_s`` after that.
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import time
 from collections import deque
@@ -57,12 +58,16 @@ class GeometricVision:
         return self._noisy(left), self._noisy(right)
 
     def measure(self) -> TrackedFeatures:
-        p = self.world.project()
+        p = self.world.project(calibration=False)
         t_hidden, lm_hidden = self.world.hidden_masks()
         t_ok = p.target_visible and not t_hidden
         lm_ok = p.landmarks_visible & ~lm_hidden
-        tl, tr = self._noisy(p.target_left), self._noisy(p.target_right)
-        ll, lr = self._noisy(p.landmarks_left), self._noisy(p.landmarks_right)
+        # one draw for all (the same numbers, in the same order, as one draw per array)
+        n_lm = len(lm_ok)
+        uv = self._noisy(np.concatenate([p.target_left, p.target_right, p.landmarks_left.ravel(),
+                                         p.landmarks_right.ravel()]))
+        tl, tr = uv[0:2], uv[2:4]
+        ll, lr = uv[4:4 + 2 * n_lm].reshape(n_lm, 2), uv[4 + 2 * n_lm:].reshape(n_lm, 2)
         if not t_ok:  # a tracker that does not see the target reports no position
             tl[:] = tr[:] = np.nan
         ll[~lm_ok] = np.nan
@@ -403,18 +408,17 @@ class Simulation:
         obs = self.observe()
         was_tracking = self.tracking
         u = self.controller.step(obs)
-        x_true = w.true_feature()
-        x_prime_true = w.true_feature(target=self._prev_target)
+        x_true, x_prime_true = w.true_features(np.stack([w.target_position(), self._prev_target]))
         st = self.controller.status
         vstif_err = float("nan")
         if st.x_prime is not None and was_tracking:
-            vstif_err = float(np.linalg.norm(st.x_prime[:2] - x_prime_true[:2]))
+            vstif_err = math.hypot(*(st.x_prime[:2] - x_prime_true[:2]).tolist())
         j_err = float("nan")
         if was_tracking and self.tick_count % self.jacobian_every == 0 and self.controller.J is not None:
             J_true = w.true_jacobian()
             j_err = float(np.linalg.norm(self.controller.J - J_true) / np.linalg.norm(J_true))
         x_od = self.controller.x_od
-        err = float(np.linalg.norm(x_true[:2] - x_od[:2]))
+        err = math.hypot(*(x_true[:2] - x_od[:2]).tolist())
         phase = "track" if was_tracking else "explore"
         # the latency pipeline: the command leaving it moves the arm
         self._pipeline.append(u)

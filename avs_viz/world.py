@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .camera import PinholeCamera, StereoRig, inv_T, make_T
+from .camera import PinholeCamera, StereoRig, inv_T, make_T, project_cw, world_to_cam
 from .config import WorldConfig
 from .control import JointLimits
 from .robot import Arm
@@ -146,6 +146,8 @@ class World:
         self.t_track = 0.0  # time since the target started moving [s]
         self.path_distance = 0.0
         self.target_moving = False
+        self._pose_cache: tuple | None = None  # (q bytes, T_world_rig, camera poses, world-to-camera)
+        self._target_cache: tuple | None = None  # (path, distance, position)
 
     def set_path(self, kind: str, rng: np.random.Generator) -> None:
         """A new target path; the target restarts at its start point."""
@@ -172,12 +174,37 @@ class World:
         """The arm's published joint limits, as a robot controller would be given them."""
         return JointLimits(self.arm.lower.copy(), self.arm.upper.copy(), self.arm.velocity_limit.copy())
 
+    def _pose(self, q: np.ndarray | None = None) -> tuple:
+        """``(T_world_rig, (T_world_cam_left, T_world_cam_right), [cw_left; cw_right] (6, 4))`` of
+        joints ``q`` (default: now), read-only; kept for the last ``q`` (a tick asks for it
+        several times)."""
+        q = self.q if q is None else np.asarray(q, dtype=float)
+        key = q.tobytes()
+        cached = self._pose_cache
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        T = self.arm.fk(q) @ self.T_flange_rig
+        poses = self.rig.camera_poses(T)
+        views = np.vstack([world_to_cam(P) for P in poses])  # (6, 4): left rows 0-2, right 3-5
+        for a in (T, *poses, views):
+            a.setflags(write=False)
+        self._pose_cache = (key, (T, poses, views))
+        return self._pose_cache[1]
+
     def T_world_rig(self, q: np.ndarray | None = None) -> np.ndarray:
-        return self.arm.fk(self.q if q is None else q) @ self.T_flange_rig
+        return self._pose(q)[0].copy()
 
     def target_position(self, distance: float | None = None) -> np.ndarray:
         d = self.path_distance if distance is None else distance
-        return self.target_start + self.path.offset(d)
+        cached = self._target_cache
+        if cached is None or cached[0] is not self.path or cached[1] != d:
+            cached = self._target_cache = (self.path, d, self.target_start + self.path.offset(d))
+        return cached[2].copy()
+
+    def _project(self, q: np.ndarray | None, pts: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """``(uv_left, z_left, uv_right, z_right)`` of world points (N, 3) seen from joints ``q``."""
+        uv, z = project_cw(self.camera._fcc, self._pose(q)[2], pts)
+        return uv[:, 0], z[:, 0], uv[:, 1], z[:, 1]
 
     @property
     def speed_m_s(self) -> float:
@@ -209,23 +236,27 @@ class World:
         return c.hidden("target", 0, t), lm
 
     # ------------------------------------------------------------------ truth
-    def project(self, q: np.ndarray | None = None, target: np.ndarray | None = None, margin: float = 12.0) -> Projection:
-        """True projections of target, landmarks and calibration marks."""
-        T = self.T_world_rig(q)
-        p_t = self.target_position() if target is None else target
-        pts = np.vstack([p_t[None], self.landmarks, self.calibration])
-        uv_l, z_l, uv_r, z_r = self.rig.project(T, pts)
-        vis = self.camera.in_image(uv_l, z_l, margin) & self.camera.in_image(uv_r, z_r, margin)
+    def project(self, q: np.ndarray | None = None, target: np.ndarray | None = None, margin: float = 12.0,
+                calibration: bool = True) -> Projection:
+        """True projections of target, landmarks and (unless ``calibration=False``: empty)
+        calibration marks."""
+        p_t = self.target_position() if target is None else np.asarray(target, dtype=float)
+        pts = np.vstack([p_t[None], self.landmarks, self.calibration] if calibration else [p_t[None], self.landmarks])
+        uv_l, z_l, uv_r, z_r = self._project(q, pts)
+        vis = self.camera.in_image(np.stack([uv_l, uv_r]), np.stack([z_l, z_r]), margin).all(axis=0)
         L = len(self.landmarks)
         return Projection(uv_l[0], uv_r[0], bool(vis[0]), uv_l[1:1 + L], uv_r[1:1 + L], vis[1:1 + L],
                           uv_l[1 + L:], uv_r[1 + L:], vis[1 + L:])
 
     def true_feature(self, q: np.ndarray | None = None, target: np.ndarray | None = None) -> np.ndarray:
         """True target feature ``[x1, y1, x2, y2]`` [px]."""
-        T = self.T_world_rig(q)
-        p_t = self.target_position() if target is None else target
-        uv_l, _, uv_r, _ = self.rig.project(T, p_t[None])
-        return np.concatenate([uv_l[0], uv_r[0]])
+        p_t = self.target_position() if target is None else np.asarray(target, dtype=float)
+        return self.true_features(p_t[None], q)[0]
+
+    def true_features(self, points: np.ndarray, q: np.ndarray | None = None) -> np.ndarray:
+        """True features ``[x1, y1, x2, y2]`` [px] of world points (K, 3), (K, 4)."""
+        uv_l, _, uv_r, _ = self._project(q, np.asarray(points, dtype=float))
+        return np.concatenate([uv_l, uv_r], axis=1)
 
     def true_jacobian(self) -> np.ndarray:
         """True image Jacobian ``dx_o/dtheta`` with the target held still, (4, n) [px/rad].
@@ -247,7 +278,7 @@ class World:
         dp_world = v + np.cross(w.T, p - o).T  # (3, n): velocity of a point fixed to the flange at p
         f = self.camera.f
         J = np.zeros((4, self.n_joints))
-        for row, T_wc in zip((0, 2), self.camera_poses()):
+        for row, T_wc in zip((0, 2), self._pose()[1]):
             R = T_wc[:3, :3]
             pc = R.T @ (p - T_wc[:3, 3])
             dpc = -R.T @ dp_world  # (3, n)
@@ -283,4 +314,5 @@ class World:
         return Marker(p, -self.forward, self.config.target_size, "target", 0, up=self.up)
 
     def camera_poses(self) -> tuple[np.ndarray, np.ndarray]:
-        return self.rig.camera_poses(self.T_world_rig())
+        T_l, T_r = self._pose()[1]
+        return T_l.copy(), T_r.copy()
