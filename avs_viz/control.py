@@ -33,7 +33,8 @@ from .config import MIN_LANDMARKS, ControllerConfig
 from .errors import AVSError, ConfigError, TransitionFitError
 from .jacobian import BroydenJacobian, JacobianEstimator, RLSJacobian, exploration_moves, jacobian_from_exploration
 from .stereo import StereoRectifier
-from .vstif import VSTIFSplit, _eigh, apply_matrix, fit_matrix, split_rectified
+from .small import eigh_small, median
+from .vstif import VSTIFSplit, apply_matrix, fit_matrix, split_rectified
 
 
 @dataclass(frozen=True)
@@ -483,7 +484,7 @@ class AVSController:
             tr, pred, signed, res = fit(None)
             while len(kept) > min_lm:
                 # 4 sigma, sigma from the median residual norm (1.54 sigma for 3-D Gaussian residuals)
-                gate = max(c.landmark_gate_px, 4.0 / 1.54 * _median([res[i] for i in kept]))
+                gate = max(c.landmark_gate_px, 4.0 / 1.54 * median([res[i] for i in kept]))
                 worst = max(kept, key=res.__getitem__)
                 if res[worst] <= gate:
                     break
@@ -505,7 +506,7 @@ class AVSController:
             without = [i for i in kept if i != worst]
             try:
                 tr2, pred2, _, r2 = fit(without)
-                if r2[worst] > max(self.DRIFT_FLOOR_PX, self.DRIFT_RATIO * _median([r2[i] for i in without])):
+                if r2[worst] > max(self.DRIFT_FLOOR_PX, self.DRIFT_RATIO * median([r2[i] for i in without])):
                     drifter = int(idx[worst])
                     kept, tr, pred, res = without, tr2, pred2, r2
             except TransitionFitError:
@@ -571,13 +572,6 @@ class AVSController:
         return u
 
 
-def _median(values: list[float]) -> float:
-    """The median of a short list of floats (as ``np.median``, without its overhead)."""
-    v = sorted(values)
-    h = len(v) // 2
-    return v[h] if len(v) % 2 else (v[h - 1] + v[h]) / 2
-
-
 def servo_command(c: ControllerConfig, J: np.ndarray, x_od: np.ndarray, x_o: np.ndarray, theta: np.ndarray,
                   v_ro: np.ndarray | None, pending, theta_home: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     """The control law of eq. 29 with latency prediction and a null-space posture term.
@@ -634,7 +628,7 @@ def damped_pinv(J: np.ndarray, damping: float) -> np.ndarray:
     if damping < 1e-4 or m > n:
         return _damped_pinv_svd(J, damping)
     JJt = J @ J.T
-    lam, U = _eigh(JJt)
+    lam, U = eigh_small(JJt)
     if not lam[-1] > 0:
         return np.zeros((n, m))
     w = np.maximum(lam, damping * damping * lam[-1])

@@ -113,13 +113,30 @@ class Marker:
             raise ConfigError(f"marker index must be a non-negative integer, got {self.index}")
         r, d = _plane_axes(n, self.up)
         h = 0.5 * float(self.size)
-        corners = c + h * np.array([-r - d, r - d, r + d, -r + d])  # (4, 3)
-        frame = np.stack([r, d, n, c])  # (4, 3), stacked once for the renderer
-        for name, value in (("center", c), ("normal", n), ("right_axis", r), ("down_axis", d), ("corners", corners), ("_frame", frame)):
+        offsets = h * np.array([-r - d, r - d, r + d, -r + d])  # (4, 3) corners around the centre
+        self._set_centre(c, offsets, np.stack([r, d, n, c]))  # frame (4, 3), stacked once for the renderer
+        for name, value in (("normal", n), ("right_axis", r), ("down_axis", d)):
             value.setflags(write=False)
             object.__setattr__(self, name, value)
         object.__setattr__(self, "index", int(self.index))
         object.__setattr__(self, "size", float(self.size))
+
+    def _set_centre(self, c: np.ndarray, offsets: np.ndarray, frame: np.ndarray) -> None:
+        frame[3] = c
+        for name, value in (("center", c), ("corners", c + offsets), ("_frame", frame), ("_offsets", offsets)):
+            value.setflags(write=False)
+            object.__setattr__(self, name, value)
+
+    def moved_to(self, center) -> "Marker":
+        """The same marker (orientation, size, texture) with its centre at ``center`` (3,) [m];
+        cheaper than a new one (the moving target gets one every tick)."""
+        c = np.array(center, dtype=float).reshape(3)
+        if not np.all(np.isfinite(c)):
+            raise ConfigError(f"marker centre must be finite, got {c}")
+        m = object.__new__(Marker)
+        m.__dict__.update(self.__dict__)
+        m._set_centre(c, self._offsets, self._frame.copy())
+        return m
 
 
 @dataclass(frozen=True, eq=False)
@@ -351,6 +368,12 @@ def clutter_texture(width: int = 2048, height: int = 1536, seed: int = 0) -> tup
 # --------------------------------------------------------------------------------------
 
 
+def _gray_readonly(bgr: np.ndarray) -> np.ndarray:
+    g = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
+    g.setflags(write=False)
+    return g
+
+
 def _texture_to_plane(size_m_x: float, size_m_y: float, n_px_x: int, n_px_y: int) -> np.ndarray:
     """Affine map texture pixel (x, y, 1) -> plane coordinates (a, b, 1) [m], centred."""
     sx, sy = size_m_x / n_px_x, size_m_y / n_px_y
@@ -376,6 +399,9 @@ class SceneRenderer:
             at 2); markers are always drawn at full resolution.
         noise_frames: noise bank length in frames; the bank offset drawn per image is
             uniform over ``noise_frames - 1`` frames' worth of samples.
+        gray: render single-channel grey images (``cv2.COLOR_BGR2GRAY`` of the colour
+            textures), what a template tracker works on: a third of the pixels to warp and
+            to add noise to, and no conversion afterwards.
     """
 
     def __init__(
@@ -389,6 +415,7 @@ class SceneRenderer:
         background_size: tuple[int, int] = (2048, 1536),
         background_downscale: int = 1,
         noise_frames: int = 4,
+        gray: bool = False,
     ):
         if not (np.isfinite(image_noise_gray) and image_noise_gray >= 0):
             raise ConfigError(f"image_noise_gray must be >= 0, got {image_noise_gray}")
@@ -404,19 +431,28 @@ class SceneRenderer:
         self.background_plane = background_plane
         self.seed = int(seed)
         self.image_noise_gray = float(image_noise_gray)
-        self.plain_color = tuple(int(c) for c in plain_color)
+        self.gray = bool(gray)
+        self._channels = 1 if self.gray else 3
+        plain = tuple(int(c) for c in plain_color)
+        if self.gray:
+            plain = (int(cv2.cvtColor(np.array([[plain]], np.uint8), cv2.COLOR_BGR2GRAY)[0, 0]),)
+        self.plain_color = plain
         self.background_downscale = int(background_downscale)
         self.textures = MarkerTextures(seed=seed, texture_dir=texture_dir)
         self._K = camera.K
         self._size = (int(camera.width), int(camera.height))
         self._bg_levels = clutter_texture(int(background_size[0]), int(background_size[1]), self.seed) if background_plane is not None else ()
+        if self.gray:
+            self._bg_levels = tuple(_gray_readonly(lv) for lv in self._bg_levels)
+        self._gray_textures: dict[tuple[str, int], list[np.ndarray]] = {}
         self._noise_frames = int(noise_frames)
         self._noise: tuple[np.ndarray, np.ndarray] | None = None
         self._marker_cache: tuple = ((), None)
 
     # -- public -----------------------------------------------------------------------
 
-    def render(self, T_world_cam: np.ndarray, markers: Sequence[Marker] = (), rng: np.random.Generator | None = None) -> np.ndarray:
+    def render(self, T_world_cam: np.ndarray, markers: Sequence[Marker] = (), rng: np.random.Generator | None = None,
+               *, noise_offset: int | None = None) -> np.ndarray:
         """Render the camera image.
 
         Args:
@@ -427,28 +463,58 @@ class SceneRenderer:
                 Passing the same marker objects again reuses their stacked geometry.
             rng: when given (and ``image_noise_gray > 0``), sensor noise is added, drawn
                 from it; ``None`` gives the noise-free image.
+            noise_offset: the noise drawn beforehand (:meth:`draw_noise`) instead of from
+                ``rng``: images rendered on several threads then get the noise they would
+                get one after another.
 
         Returns:
-            A new (H, W, 3) uint8 BGR image.
+            A new (H, W, 3) uint8 BGR image, (H, W) grey with ``gray=True``.
         """
         T_cam_world = inv_T(np.asarray(T_world_cam, dtype=float))
         R_cw, t_cw = T_cam_world[:3, :3], T_cam_world[:3, 3]
         img = self._render_background(R_cw, t_cw)
         if len(markers):
             self._draw_markers(img, R_cw, t_cw, markers)
-        if rng is not None:
-            self.add_noise(img, rng)
+        if noise_offset is None and rng is not None:
+            noise_offset = self.draw_noise(rng)
+        if noise_offset is not None:
+            self._add_noise_at(img, noise_offset)
         return img
+
+    def prepare(self, markers: Sequence[Marker]) -> None:
+        """Build the shared state :meth:`render` would build on first use (the markers'
+        stacked geometry and textures, the noise bank), so that renders on several threads
+        only read it."""
+        if len(markers):
+            self._stacked(markers)
+        if self.image_noise_gray > 0:
+            self._noise_bank()
+
+    def draw_noise(self, rng: np.random.Generator) -> int:
+        """Draw one image's sensor noise from ``rng`` (an offset into the noise bank)."""
+        if self.image_noise_gray <= 0:
+            return 0
+        W, H = self._size
+        c = self._channels
+        return c * int(rng.integers(0, (self._noise_bank()[0].size - c * W * H) // c + 1))
 
     def add_noise(self, img: np.ndarray, rng: np.random.Generator) -> None:
         """Add the sensor noise to ``img`` in place; the bank offset is drawn from ``rng``."""
         if self.image_noise_gray <= 0:
             return
+        pos, _ = self._noise_bank()
+        c = self._channels
+        if img.size > pos.size or img.shape[2:] != ((3,) if c == 3 else ()):
+            kind = "BGR" if c == 3 else "grey"
+            raise ConfigError(f"expected a {kind} image at most the camera's size, got {img.shape}")
+        off = c * int(rng.integers(0, (pos.size - img.size) // c + 1))  # whole pixels: equal noise per channel
+        self._add_noise_at(img, off)
+
+    def _add_noise_at(self, img: np.ndarray, off: int) -> None:
+        if self.image_noise_gray <= 0:
+            return
         pos, neg = self._noise_bank()
         n = img.size
-        if n > pos.size or img.ndim != 3 or img.shape[2] != 3:
-            raise ConfigError(f"expected a BGR image at most the camera's size, got {img.shape}")
-        off = 3 * int(rng.integers(0, (pos.size - n) // 3 + 1))  # whole pixels: equal noise per channel
         shape = img.shape
         # Per element only one of pos/neg is non-zero, so two saturating uint8 ops are exact.
         cv2.add(img, pos[off : off + n].reshape(shape), dst=img)
@@ -458,14 +524,15 @@ class SceneRenderer:
 
     def _noise_bank(self) -> tuple[np.ndarray, np.ndarray]:
         """Positive and negative parts (flat uint8) of rounded N(0, sigma^2) samples, each
-        repeated for the 3 channels."""
+        repeated for the 3 channels of a colour image."""
         if self._noise is None:
             W, H = self._size
             n = self._noise_frames * W * H
             z = np.random.default_rng([self.seed, 99991]).standard_normal(n, dtype=np.float32)
             z = np.rint(z * np.float32(self.image_noise_gray))
             np.clip(z, -255, 255, out=z)
-            z = np.repeat(z, 3)
+            if self._channels == 3:
+                z = np.repeat(z, 3)
             self._noise = (np.maximum(z, 0).astype(np.uint8), np.maximum(-z, 0).astype(np.uint8))
         return self._noise
 
@@ -473,7 +540,7 @@ class SceneRenderer:
 
     def _plain(self) -> np.ndarray:
         W, H = self._size
-        img = np.empty((H, W, 3), np.uint8)
+        img = np.empty((H, W, 3) if self._channels == 3 else (H, W), np.uint8)
         img[:] = self.plain_color
         return img
 
@@ -560,17 +627,27 @@ class SceneRenderer:
                 for i in changed:
                     m = markers[i]
                     pts[i], corners[i], size[i] = m._frame, m.corners, m.size
-                    tex[i] = self.textures.levels(m.kind, m.index)
+                    tex[i] = self._texture_levels(m.kind, m.index)
                 data = (pts, corners, size, tex)
                 self._marker_cache = (tuple(markers), data)
                 return data
         pts = np.stack([m._frame for m in markers])  # (M, 4, 3): right, down, normal, centre
         corners = np.stack([m.corners for m in markers])  # (M, 4, 3)
         size = np.array([m.size for m in markers])
-        tex = [self.textures.levels(m.kind, m.index) for m in markers]
+        tex = [self._texture_levels(m.kind, m.index) for m in markers]
         data = (pts, corners, size, tex)
         self._marker_cache = (tuple(markers), data)
         return data
+
+    def _texture_levels(self, kind: str, index: int) -> list[np.ndarray]:
+        """A marker's mip levels in the renderer's channels."""
+        if not self.gray:
+            return self.textures.levels(kind, index)
+        key = (kind, int(index))
+        lv = self._gray_textures.get(key)
+        if lv is None:
+            lv = self._gray_textures[key] = [_gray_readonly(t) for t in self.textures.levels(kind, index)]
+        return lv
 
     def _draw_markers(self, img: np.ndarray, R_cw: np.ndarray, t_cw: np.ndarray, markers: Sequence[Marker]) -> None:
         W, H = self._size

@@ -19,6 +19,7 @@ import math
 import os
 import time
 from collections import deque
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -26,6 +27,7 @@ import numpy as np
 from .config import RunConfig
 from .errors import AVSError, ConfigError
 from .control import AVSController, Observation, TrackedFeatures
+from .small import median
 from .world import World
 
 
@@ -134,7 +136,7 @@ class _StereoFeatureTracker:
         uv = np.where(ok[:, None], uv, self.pred)
         both = ok & self.ok
         both[0] = False  # the target moves on its own
-        motion = np.median(uv[both] - self.uv[both], axis=0) if both.any() else np.zeros(2)
+        motion = np.array([median(c) for c in (uv[both] - self.uv[both]).T.tolist()]) if both.any() else np.zeros(2)
         nxt = uv + motion
         if ok[0] and self.ok[0]:
             nxt[0] = uv[0] + (uv[0] - self.uv[0])
@@ -157,8 +159,10 @@ class RenderVision:
         from .tracker import to_gray
 
         self.world, self.noise_px, self.rng = world, float(noise_px), rng
+        self._pool: ThreadPoolExecutor | None = None
+        # grey images: what the tracker works on (the demo renders colour for display)
         self.renderer = SceneRenderer(world.camera, world.background_plane(), seed=seed,
-                                      image_noise_gray=world.config.image_noise_gray)
+                                      image_noise_gray=world.config.image_noise_gray, gray=True)
         self._landmark_markers = world.static_markers()
         self.images = self.render()
         gl, gr = (to_gray(im) for im in self.images)
@@ -167,7 +171,8 @@ class RenderVision:
         self.right = _StereoFeatureTracker(gr, np.vstack([p.target_right[None], p.landmarks_right]))
         self._calib_sel = (p.calibration_left[p.calibration_visible], p.calibration_right[p.calibration_visible])
 
-    def render(self) -> tuple[np.ndarray, np.ndarray]:
+    def _scene(self) -> tuple[list, tuple[np.ndarray, np.ndarray]]:
+        """The markers in view now and the two camera poses."""
         w = self.world
         t_hidden, lm_hidden = w.hidden_masks()
         moving = w.config.moving_landmark
@@ -181,7 +186,10 @@ class RenderVision:
             markers.append(m)
         if not t_hidden:
             markers.append(w.target_marker())
-        T_l, T_r = w.camera_poses()
+        return markers, w.camera_poses()
+
+    def render(self) -> tuple[np.ndarray, np.ndarray]:
+        markers, (T_l, T_r) = self._scene()
         return (self.renderer.render(T_l, markers, self.rng), self.renderer.render(T_r, markers, self.rng))
 
     def calibration_points(self) -> tuple[np.ndarray, np.ndarray]:
@@ -202,15 +210,44 @@ class RenderVision:
         return _with_noise(uv, self.noise_px, self.rng)
 
     def measure(self) -> TrackedFeatures:
+        """Render and track both images, the right one on a second thread.
+
+        OpenCV releases the GIL in its rendering and matching calls, so the two cameras run
+        side by side. The random draws stay in their sequential order (left image noise,
+        right image noise, then the pixel noise of both), so a run is the same with or
+        without the thread.
+        """
         from .tracker import to_gray
 
-        self.images = self.render()
-        gl, gr = (to_gray(im) for im in self.images)
-        uv_l, ok_l = self.left.track(gl)
-        uv_r, ok_r = self.right.track(gr)
+        markers, (T_l, T_r) = self._scene()
+        r = self.renderer
+        r.prepare(markers)  # shared state built here; the threads only read it
+        noise = (r.draw_noise(self.rng), r.draw_noise(self.rng))
+
+        def side(T, offset, tracker):
+            img = r.render(T, markers, noise_offset=offset)
+            return img, tracker.track(to_gray(img))
+
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="avs-right-camera")
+        right = self._pool.submit(side, T_r, noise[1], self.right)
+        img_l, (uv_l, ok_l) = side(T_l, noise[0], self.left)
+        img_r, (uv_r, ok_r) = right.result()
+        self.images = (img_l, img_r)
         uv_l, uv_r = self._noisy(uv_l), self._noisy(uv_r)
         return TrackedFeatures(uv_l[0].copy(), uv_r[0].copy(), bool(ok_l[0] and ok_r[0]),
-                           uv_l[1:].copy(), uv_r[1:].copy(), (ok_l[1:] & ok_r[1:]).copy())
+                               uv_l[1:].copy(), uv_r[1:].copy(), (ok_l[1:] & ok_r[1:]).copy())
+
+    def close(self) -> None:
+        """Stop the second camera's thread (it also ends with the interpreter)."""
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+    def __getstate__(self):  # copies (the bench's) do not share the thread
+        state = self.__dict__.copy()
+        state["_pool"] = None
+        return state
 
 
 # ---------------------------------------------------------------------------- run

@@ -601,14 +601,14 @@ class DemoApp:
 
     # ------------------------------------------------------------------ images
     def _camera_images(self) -> tuple[np.ndarray, np.ndarray]:
-        """The cameras' BGR images: the tracker's own in render vision, else rendered here."""
-        images = getattr(self.sim.vision, "images", None)
-        if self.sim.vision.kind == "render" and images is not None:
-            return images
+        """The cameras' BGR images for display, rendered here from the current camera poses.
+
+        Geometric vision has no images, and render vision's tracker works on full-size grey
+        ones; the display gets colour renders of the same views at the shown (half)
+        resolution, ~4x cheaper than full size.
+        """
         w = self.sim.world
         if self._renderer is None:
-            # geometric vision has no images: render them for display only, at the shown
-            # (half) resolution, ~4x cheaper than full size
             cam = w.camera
             half = PinholeCamera(f=cam.f / 2, width=cam.width // 2, height=cam.height // 2,
                                  cx=None if cam.cx is None else (cam.cx + 0.5) / 2 - 0.5,

@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from .errors import TransitionFitError
+from .small import eigh_small
 
 if TYPE_CHECKING:
     from .stereo import StereoRectifier
@@ -43,24 +44,6 @@ _RANK_TOL = 1e-10
 # Below this ratio of the two smallest to the largest eigenvalue of the DLT's normal matrix,
 # the projective fit falls back to an SVD of the design (eigh would lose > ~1e-10 relative).
 _EIGH_GAP_MIN = 1e-6
-
-try:  # the LAPACK gufunc behind np.linalg.eigh, without its ~5 us of argument checks
-    from numpy.linalg import _umath_linalg as _ul
-
-    _eigh_lo = _ul.eigh_lo
-except (ImportError, AttributeError):  # pragma: no cover - other numpy layouts
-    _eigh_lo = None
-
-
-def _eigh(A: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """``np.linalg.eigh(A)`` of a finite real symmetric (k, k) float64 matrix (same LAPACK call)."""
-    if _eigh_lo is not None:
-        with np.errstate(all="ignore"):
-            lam, V = _eigh_lo(A, signature="d->dd")
-        if np.isfinite(lam[0]):
-            return lam, V
-    return np.linalg.eigh(A)  # raises LinAlgError as numpy does
-
 
 def _as_xyd(name: str, a) -> np.ndarray:
     """Validate an (N, 3) array of rectified ``(x, y, d)``, returned as float64."""
@@ -184,7 +167,7 @@ def _fit_projective(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
     np.negative(D[:, :, 12:], out=D[:, :, 12:])
     D = D.reshape(3 * n, 16)
     AtA = D.T @ D
-    lam, V = _eigh(AtA)
+    lam, V = eigh_small(AtA)
     if lam[1] > _EIGH_GAP_MIN * lam[15]:
         h = V[:, 0]
     else:

@@ -148,6 +148,7 @@ class World:
         self.target_moving = False
         self._pose_cache: tuple | None = None  # (q bytes, T_world_rig, camera poses, world-to-camera)
         self._target_cache: tuple | None = None  # (path, distance, position)
+        self._target_marker = None
 
     def set_path(self, kind: str, rng: np.random.Generator) -> None:
         """A new target path; the target restarts at its start point."""
@@ -311,7 +312,11 @@ class World:
         from .render import Marker
 
         p = self.target_position()
-        return Marker(p, -self.forward, self.config.target_size, "target", 0, up=self.up)
+        size = self.config.target_size
+        if self._target_marker is None or self._target_marker.size != size:
+            self._target_marker = Marker(p, -self.forward, size, "target", 0, up=self.up)
+            return self._target_marker
+        return self._target_marker.moved_to(p)
 
     def camera_poses(self) -> tuple[np.ndarray, np.ndarray]:
         T_l, T_r = self._pose()[1]

@@ -236,7 +236,7 @@ def capture(vision: str, ticks: int, warm: int = 15, seed: int = 0) -> Capture:
     if ctrl.estimator is not None:
         counters["estimator.update"] = _Counter(ctrl.estimator, "update")
     if vision == "render":
-        counters["renderer.render"] = _Counter(vis.renderer, "render", lambda T, markers=(), rng=None: (np.array(T), list(markers)))
+        counters["renderer.render"] = _Counter(vis.renderer, "render", lambda T, markers=(), rng=None, **kw: (np.array(T), list(markers)))
         for side in ("left", "right"):
             trk = getattr(vis, side)
             counters[f"tracker.{side}"] = _Counter(trk, "track", lambda gray, _t=trk: (_clean_copy(_t), gray))
