@@ -470,25 +470,33 @@ class SceneRenderer:
         Returns:
             A new (H, W, 3) uint8 BGR image, (H, W) grey with ``gray=True``.
         """
-        T_cam_world = inv_T(np.asarray(T_world_cam, dtype=float))
-        R_cw, t_cw = T_cam_world[:3, :3], T_cam_world[:3, 3]
-        img = self._render_background(R_cw, t_cw)
-        if len(markers):
-            self._draw_markers(img, R_cw, t_cw, markers)
+        view = self.views([T_world_cam], markers)[0]
         if noise_offset is None and rng is not None:
             noise_offset = self.draw_noise(rng)
+        return self.draw(view, noise_offset)
+
+    def views(self, T_world_cams: Sequence[np.ndarray], markers: Sequence[Marker] = ()) -> list[tuple]:
+        """What :meth:`draw` needs for each camera pose, the markers' geometry computed for
+        all cameras at once; it also builds the state drawing shares (the markers' stacked
+        geometry and textures, the noise bank), so that draws on several threads only read
+        it."""
+        T_cw = [inv_T(np.asarray(T, dtype=float)) for T in T_world_cams]
+        R_cw = np.stack([T[:3, :3] for T in T_cw])
+        t_cw = np.stack([T[:3, 3] for T in T_cw])
+        warps = self._marker_warps(R_cw, t_cw, markers) if len(markers) else [[] for _ in T_cw]
+        if self.image_noise_gray > 0:
+            self._noise_bank()
+        return [(R_cw[i], t_cw[i], warps[i]) for i in range(len(T_cw))]
+
+    def draw(self, view: tuple, noise_offset: int | None = None) -> np.ndarray:
+        """The image of one of :meth:`views`, with the sensor noise at ``noise_offset``
+        (:meth:`draw_noise`; ``None``: noise-free)."""
+        R_cw, t_cw, warps = view
+        img = self._render_background(R_cw, t_cw)
+        self._draw_warps(img, warps)
         if noise_offset is not None:
             self._add_noise_at(img, noise_offset)
         return img
-
-    def prepare(self, markers: Sequence[Marker]) -> None:
-        """Build the shared state :meth:`render` would build on first use (the markers'
-        stacked geometry and textures, the noise bank), so that renders on several threads
-        only read it."""
-        if len(markers):
-            self._stacked(markers)
-        if self.image_noise_gray > 0:
-            self._noise_bank()
 
     def draw_noise(self, rng: np.random.Generator) -> int:
         """Draw one image's sensor noise from ``rng`` (an offset into the noise bank)."""
@@ -650,52 +658,66 @@ class SceneRenderer:
         return lv
 
     def _draw_markers(self, img: np.ndarray, R_cw: np.ndarray, t_cw: np.ndarray, markers: Sequence[Marker]) -> None:
+        self._draw_warps(img, self._marker_warps(R_cw[None], t_cw[None], markers)[0])
+
+    def _marker_warps(self, R_cw: np.ndarray, t_cw: np.ndarray, markers: Sequence[Marker]) -> list[list[tuple]]:
+        """For each of k cameras (``R_cw`` (k, 3, 3), ``t_cw`` (k, 3)), the warps that draw
+        ``markers``, far to near: ``(texture level, H (3, 3), ROI size, ROI box)``.
+
+        One pass over all cameras: the geometry is a few dozen small numpy operations
+        whatever the number of cameras, and it holds the GIL, which the warps themselves
+        do not."""
         W, H = self._size
         K = self._K
         frames, corners, size, tex = self._stacked(markers)
-        fc = frames @ R_cw.T  # (M, 4, 3): axes and centre rotated into the camera frame
-        pc = corners @ R_cw.T + t_cw  # (M, 4, 3) [m], camera frame
-        centre_c = fc[:, 3] + t_cw
+        Rt = R_cw.transpose(0, 2, 1)[:, None]  # (k, 1, 3, 3)
+        fc = frames @ Rt  # (k, M, 4, 3): axes and centre rotated into each camera frame
+        pc = corners @ Rt + t_cw[:, None, None]  # (k, M, 4, 3) [m], camera frames
+        centre_c = fc[:, :, 3] + t_cw[:, None]
         z = pc[..., 2]
         # in front (every corner beyond the near plane) and seen from the front side
-        visible = (z.min(axis=1) > _NEAR) & ((fc[:, 2] * centre_c).sum(axis=1) < 0)
-        idx = np.flatnonzero(visible)
-        if idx.size == 0:
-            return
-        uv = pc[idx, :, :2] / z[idx, :, None] * np.diag(K)[:2] + K[:2, 2]  # (m, 4, 2) [px]
-        box = np.concatenate([np.floor(uv.min(axis=1)) - 1, np.ceil(uv.max(axis=1)) + 2], axis=1)  # (m, 4)
+        visible = (z.min(axis=2) > _NEAR) & ((fc[:, :, 2] * centre_c).sum(axis=2) < 0)  # (k, M)
+        if not visible.any():
+            return [[] for _ in range(len(R_cw))]
+        zs = np.where(visible[..., None], z, 1.0)  # no division by the depth of a skipped marker
+        uv = pc[..., :2] / zs[..., None] * np.diag(K)[:2] + K[:2, 2]  # (k, M, 4, 2) [px]
+        box = np.concatenate([np.floor(uv.min(axis=2)) - 1, np.ceil(uv.max(axis=2)) + 2], axis=2)  # (k, M, 4)
         box = np.clip(box, 0, (W, H, W, H)).astype(int)  # ROI x0, y0, x1, y1, clipped to the image
-        keep = (box[:, 2] > box[:, 0]) & (box[:, 3] > box[:, 1])
-        if not keep.all():
-            idx, uv, box = idx[keep], uv[keep], box[keep]
-            if idx.size == 0:
-                return
+        keep = visible & (box[..., 2] > box[..., 0]) & (box[..., 3] > box[..., 1])
         # Mip level: the smallest texture at least as large as the longest projected edge
         # (minification in [1, 2), which bilinear sampling handles), else the largest.
-        d = uv - uv[:, (1, 2, 3, 0)]
-        edge = np.sqrt((d * d).sum(axis=2).max(axis=1))  # (m,) [px]
+        d = uv - uv[:, :, (1, 2, 3, 0)]
+        edge = np.sqrt((d * d).sum(axis=3).max(axis=2))  # (k, M) [px]
         sizes = self.textures._sizes_f  # decreasing
         li = np.maximum(np.searchsorted(-sizes, -edge, side="right") - 1, 0)
         S = sizes[li]
-        s = size[idx]
         # texture px (x, y, 1) -> marker plane (a, b, 1) [m] -> ROI px:
         #   H = T_roi K [R r, R d, R c + t] A,  A = [[s/S, 0, s(1/S - 1)/2], [0, s/S, .], [0, 0, 1]]
-        G = np.empty((idx.size, 3, 3))
-        G[:, :, :2] = fc[idx, :2].transpose(0, 2, 1)
-        G[:, :, 2] = centre_c[idx]
+        G = np.empty(fc.shape[:2] + (3, 3))
+        G[..., :2] = fc[:, :, :2].transpose(0, 1, 3, 2)
+        G[..., 2] = centre_c
         Hm = K @ G
-        Hm[:, :2] -= box[:, :2, None] * Hm[:, 2:3]  # T_roi: shift by the ROI origin
-        a, b = s / S, 0.5 * s * (1.0 / S - 1.0)
-        Hm[:, :, 2] += b[:, None] * (Hm[:, :, 0] + Hm[:, :, 1])  # right-multiply by A
-        Hm[:, :, :2] *= a[:, None, None]
-        order = (-z[idx].sum(axis=1)).argsort().tolist()  # far first
-        idx_l, li_l, box_l = idx.tolist(), li.tolist(), box.tolist()
+        Hm[..., :2, :] -= box[..., :2, None] * Hm[..., 2:3, :]  # T_roi: shift by the ROI origin
+        a, b = size / S, 0.5 * size * (1.0 / S - 1.0)
+        Hm[..., 2] += b[..., None] * (Hm[..., 0] + Hm[..., 1])  # right-multiply by A
+        Hm[..., :2] *= a[..., None, None]
+        depth = z.sum(axis=2)
+        out = []
+        for c in range(len(R_cw)):
+            idx = np.flatnonzero(keep[c])
+            order = idx[(-depth[c, idx]).argsort()].tolist()  # far first
+            li_c, box_c, Hm_c = li[c].tolist(), box[c].tolist(), Hm[c]
+            out.append([(tex[j][li_c[j]], Hm_c[j], (box_c[j][2] - box_c[j][0], box_c[j][3] - box_c[j][1]), box_c[j])
+                        for j in order])
+        return out
+
+    @staticmethod
+    def _draw_warps(img: np.ndarray, warps: list[tuple]) -> None:
         warp, inter, transparent = cv2.warpPerspective, cv2.INTER_LINEAR, cv2.BORDER_TRANSPARENT
-        for j in order:
-            xa, ya, xb, yb = box_l[j]
+        for texture, Hm, roi_size, (xa, ya, xb, yb) in warps:
             # BORDER_TRANSPARENT with bilinear sampling takes the destination's own value for
             # the taps that fall outside the texture, so each output pixel becomes
             # alpha * texture + (1 - alpha) * roi with alpha the bilinear coverage of the
             # texture square: the premultiplied-alpha composite with a bilinearly warped mask
             # (anti-aliased edges), done in place by a single call.
-            warp(tex[idx_l[j]][li_l[j]], Hm[j], (xb - xa, yb - ya), img[ya:yb, xa:xb], inter, transparent)
+            warp(texture, Hm, roi_size, img[ya:yb, xa:xb], inter, transparent)

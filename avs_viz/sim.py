@@ -219,19 +219,19 @@ class RenderVision:
         """
         from .tracker import to_gray
 
-        markers, (T_l, T_r) = self._scene()
+        markers, poses = self._scene()
         r = self.renderer
-        r.prepare(markers)  # shared state built here; the threads only read it
+        view_l, view_r = r.views(poses, markers)  # shared state built here; the threads only read it
         noise = (r.draw_noise(self.rng), r.draw_noise(self.rng))
 
-        def side(T, offset, tracker):
-            img = r.render(T, markers, noise_offset=offset)
+        def side(view, offset, tracker):
+            img = r.draw(view, offset)
             return img, tracker.track(to_gray(img))
 
         if self._pool is None:
             self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="avs-right-camera")
-        right = self._pool.submit(side, T_r, noise[1], self.right)
-        img_l, (uv_l, ok_l) = side(T_l, noise[0], self.left)
+        right = self._pool.submit(side, view_r, noise[1], self.right)
+        img_l, (uv_l, ok_l) = side(view_l, noise[0], self.left)
         img_r, (uv_r, ok_r) = right.result()
         self.images = (img_l, img_r)
         uv_l, uv_r = self._noisy(uv_l), self._noisy(uv_r)

@@ -304,7 +304,8 @@ def controller_rows(cap: Capture, repeats: int) -> list[Row]:
         q1 = rect.rectify(obs.landmarks_left[ok], obs.landmarks_right[ok])
         return fit_transition(q0, q1, parts[0][0].config.model)
 
-    rows.append(make_row(f"{v}/rectify+fit", "    rectify 2x(L) + fit_transition, once", time_calls(_fit, lm, repeats), None))
+    rows.append(make_row(f"{v}/rectify+fit", "    for comparison: the public rectify 2x(L) + fit_transition (checked input), once",
+                         time_calls(_fit, lm, repeats), None))
     dxs = [(p[0].estimator, p[1].theta - p[2].theta, (p[3].dx_self_epipolar if p[3] is not None else p[1].x_o - p[2].x_o))
            for p in parts]
     rows.append(make_row(f"{v}/jacobian", "  Jacobian update (RLS)",
@@ -316,7 +317,7 @@ def controller_rows(cap: Capture, repeats: int) -> list[Row]:
                              time_calls(lambda a: a[0].update(a[1]), flt, repeats, setup=lambda d: (copy.deepcopy(d[0]), d[1])), 1.0))
     servo = [(p[0].config, p[0].estimator.J, p[0].x_od, p[1].x_o, p[1].theta, p[0].filter.velocity, p[0]._pending, p[0].theta_home)
              for p in parts]
-    rows.append(make_row(f"{v}/control_law", "  control law (eq. 29, damped pinv SVD 4x7)",
+    rows.append(make_row(f"{v}/control_law", "  control law (eq. 29, damped pinv from the eigh of J J^T)",
                          time_calls(lambda a: control.servo_command(*a), servo, repeats), 1.0))
     rows.append(make_row(f"{v}/pinv", "    damped_pinv alone", time_calls(lambda a: control.damped_pinv(a[1], a[0].damping), servo, repeats), 1.0))
     return rows
@@ -348,27 +349,29 @@ def render_rows(cap: Capture, repeats: int) -> list[Row]:
     rng = np.random.default_rng(1)
     ins = cap.render_inputs
     pairs = [(ins[i], ins[i + 1]) for i in range(0, len(ins) - 1, 2)]
-    rows = [make_row("render/render2", "rendering both images", time_calls(
-        lambda p: (r.render(p[0][0], p[0][1], rng), r.render(p[1][0], p[1][1], rng)), pairs, repeats), 1.0)]
+    n_measure = max(1, len(pairs) // 2)
+    rows = [make_row("render/measure", "both cameras: render + track, the right one on a second thread", time_calls(
+        lambda _: vis.measure(), [0] * n_measure, repeats), cap.counts.get("vision.measure", 1.0),
+        note="RenderVision.measure on the captured run's last state")]
+    rows.append(make_row("render/render2", "  rendering both grey images, one after the other", time_calls(
+        lambda p: (r.render(p[0][0], p[0][1], rng), r.render(p[1][0], p[1][1], rng)), pairs, repeats), None))
     poses = [(inv_T(T), m) for T, m in ins]
     bg = time_calls(lambda p: r._render_background(p[0][:3, :3], p[0][:3, 3]), poses, repeats)
-    rows.append(make_row("render/background", "  background warp (one image)", bg, 2.0))
+    rows.append(make_row("render/background", "    background warp (one image)", bg, None))
     imgs = [(r._render_background(T[:3, :3], T[:3, 3]), T, m) for T, m in poses]
-    rows.append(make_row("render/markers", "  markers (one image)", time_calls(
-        lambda p: r._draw_markers(p[0], p[1][:3, :3], p[1][:3, 3], p[2]), imgs, repeats), 2.0))
-    rows.append(make_row("render/noise", "  sensor noise (one image)", time_calls(lambda p: r.add_noise(p[0], rng), imgs, repeats), 2.0))
-    rows.append(make_row("render/gray", "grey conversion (one image)", time_calls(to_gray, cap.images, repeats), 2.0))
+    rows.append(make_row("render/markers", "    markers (one image)", time_calls(
+        lambda p: r._draw_markers(p[0], p[1][:3, :3], p[1][:3, 3], p[2]), imgs, repeats), None))
+    rows.append(make_row("render/noise", "    sensor noise (one image)", time_calls(lambda p: r.add_noise(p[0], rng), imgs, repeats), None))
     c = cap.counts
     tr = cap.tracker_states
-    rows.append(make_row("render/tracking", "template tracking (one image, all features)",
-                         time_calls(lambda a: a[0].track(a[1]), tr, repeats, setup=lambda s: (_clean_copy(s[0]), s[1])),
-                         c.get("tracker.left", 1.0) + c.get("tracker.right", 1.0),
-                         note=f"{len(tr[0][0].uv)} features; near tracker radius {tr[0][0].near.search_radius} px"))
+    rows.append(make_row("render/tracking", "  template tracking (one image, all features)",
+                         time_calls(lambda a: a[0].track(a[1]), tr, repeats, setup=lambda s: (_clean_copy(s[0]), s[1])), None,
+                         note=f"{len(tr[0][0].uv)} features; near tracker radius {tr[0][0].near.search_radius} px; "
+                              f"{c.get('tracker.left', 1.0) + c.get('tracker.right', 1.0):g} per tick"))
     near = [(s[0].near, s[1], s[0].pred) for s in tr]
     per = time_calls(lambda a: a[0].track(a[1], a[2]), near, repeats, setup=lambda s: (copy.deepcopy(s[0]), s[1], s[2]))
     nf = len(tr[0][0].uv)
-    rows.append(make_row("render/track_feature", "  one feature, one image (near search)", [t / nf for t in per],
-                         nf * (c.get("tracker.left.near", 1.0) + c.get("tracker.right.near", 1.0))))
+    rows.append(make_row("render/track_feature", "    one feature, one image (near search)", [t / nf for t in per], None))
     wide_calls = c.get("tracker.left.wide", 0.0) + c.get("tracker.right.wide", 0.0)
     rows[-1].note = f"wide re-acquisition searches: {wide_calls:.2f} per tick"
     return rows
@@ -559,7 +562,7 @@ def lever_rows(cap: Capture, repeats: int, radii=(10, 20, 30)) -> list[Row]:
 
     rows = []
     vis, w = cap.sim.vision, cap.sim.world
-    gray0 = to_gray(cap.images[0])
+    gray0 = to_gray(cap.images[0])  # the simulation's images are grey already
     uv0 = cap.tracker_states[0][0].uv
     for r in radii:
         t = TemplateTracker(search_radius=r)
@@ -568,11 +571,12 @@ def lever_rows(cap: Capture, repeats: int, radii=(10, 20, 30)) -> list[Row]:
         rows.append(make_row(f"lever/radius={r}", f"what-if: tracking one image, search radius {r} px", time_calls(
             lambda g: t.track(g, uv0), grays, repeats), 2.0, note=f"{len(uv0)} features"))
     markers = cap.render_inputs[0][1]
-    for k in (1, 2):
+    for k, gray in ((1, False), (1, True), (2, True)):
         rr = SceneRenderer(w.camera, w.background_plane(), seed=0, image_noise_gray=w.config.image_noise_gray,
-                           background_downscale=k)
+                           background_downscale=k, gray=gray)
         rng = np.random.default_rng(0)
-        rows.append(make_row(f"lever/bg_downscale={k}", f"what-if: render one image, background_downscale={k}", time_calls(
+        what = f"{'grey' if gray else 'colour (BGR)'}, background_downscale={k}"
+        rows.append(make_row(f"lever/{'gray' if gray else 'bgr'}_bg_downscale={k}", f"what-if: render one image, {what}", time_calls(
             lambda T: rr.render(T, markers, rng), [T for T, _ in cap.render_inputs], repeats), 2.0))
     return rows
 
