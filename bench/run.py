@@ -164,7 +164,7 @@ class _Counter:
         self.obj.__dict__.pop(self.name, None)
 
 
-_WRAPPED = ("step", "update", "track", "render", "fk", "_split", "true_jacobian", "true_feature", "project", "measure")
+_WRAPPED = ("step", "update", "track", "render", "views", "fk", "_split", "true_jacobian", "true_feature", "project", "measure")
 
 
 def _clean_copy(obj):
@@ -236,7 +236,8 @@ def capture(vision: str, ticks: int, warm: int = 15, seed: int = 0) -> Capture:
     if ctrl.estimator is not None:
         counters["estimator.update"] = _Counter(ctrl.estimator, "update")
     if vision == "render":
-        counters["renderer.render"] = _Counter(vis.renderer, "render", lambda T, markers=(), rng=None, **kw: (np.array(T), list(markers)))
+        # RenderVision.measure asks the renderer for both cameras' views at once
+        counters["renderer.views"] = _Counter(vis.renderer, "views", lambda Ts, markers=(): [(np.array(T), list(markers)) for T in Ts])
         for side in ("left", "right"):
             trk = getattr(vis, side)
             counters[f"tracker.{side}"] = _Counter(trk, "track", lambda gray, _t=trk: (_clean_copy(_t), gray))
@@ -255,7 +256,7 @@ def capture(vision: str, ticks: int, warm: int = 15, seed: int = 0) -> Capture:
     cap.controller_states = counters["controller.step"].samples
     cap.fk_inputs = counters["arm.fk"].samples
     if vision == "render":
-        cap.render_inputs = counters["renderer.render"].samples
+        cap.render_inputs = [pose for call in counters["renderer.views"].samples for pose in call]
         cap.tracker_states = counters["tracker.left"].samples + counters["tracker.right"].samples
     return cap
 

@@ -13,14 +13,14 @@ import pytest
 BENCH = Path(__file__).resolve().parents[1] / "bench" / "run.py"
 
 STAGES = {
-    "render/render2", "render/background", "render/markers", "render/noise", "render/gray", "render/tracking",
+    "render/measure", "render/render2", "render/background", "render/markers", "render/noise", "render/tracking",
     "render/track_feature", "render/controller.step", "render/split", "render/jacobian", "render/control_law",
     "render/fk", "render/true_jacobian", "render/tick",
     "geometric/controller.step", "geometric/split", "geometric/rectify+fit", "geometric/jacobian",
     "geometric/ff_filter", "geometric/control_law", "geometric/pinv", "geometric/fk", "geometric/measure",
     "geometric/tick", "viser/scene", "rtf/geometric", "rtf/render", "sweep/jobs=1",
     "scale/geometric/landmarks=3", "scale/render/landmarks=3", "scale/geometric/size=320x240", "scale/render/size=320x240",
-    "lever/radius=30", "lever/bg_downscale=2",
+    "lever/radius=30", "lever/bgr_bg_downscale=1", "lever/gray_bg_downscale=2",
 }
 
 
@@ -50,7 +50,7 @@ def test_every_stage_reports_a_finite_positive_time(bench, tmp_path):
         assert r["n"] >= 1
         if r["calls_per_tick"] is not None:
             assert r["calls_per_tick"] >= 0, key
-    for r in (rows["render/tick"], rows["geometric/tick"], rows["render/render2"], rows["render/tracking"]):
+    for r in (rows["render/tick"], rows["geometric/tick"], rows["render/measure"]):
         assert r["calls_per_tick"] > 0
     m = report["machine"]
     assert m["cores"] >= 1 and m["python"] and m["numpy"] and m["opencv"]
