@@ -641,6 +641,9 @@ def _damped_pinv_svd(J: np.ndarray, damping: float) -> np.ndarray:
     if s.size == 0 or not s[0] > 0:
         return np.zeros((J.shape[1], J.shape[0]))
     eps = damping * s[0]
+    # a singular value at rounding level (np.linalg.pinv's rcond) is a null direction: gain 0
+    live = s > 1e-15 * s[0]
     with np.errstate(divide="ignore", invalid="ignore"):
-        gain = np.where(s >= eps, 1.0 / np.where(s > 0, s, 1.0), s / max(eps * eps, 1e-300))
+        gain = np.where(live & (s >= eps), 1.0 / np.where(live, s, 1.0), s / max(eps * eps, 1e-300))
+    gain[~live] = 0.0
     return (Vt.T * gain) @ U.T

@@ -154,11 +154,13 @@ class RenderVision:
 
     kind = "render"
 
-    def __init__(self, world: World, noise_px: float, rng: np.random.Generator, seed: int):
+    def __init__(self, world: World, noise_px: float, rng: np.random.Generator, seed: int, camera_thread: bool = True):
         from .render import SceneRenderer
         from .tracker import to_gray
 
         self.world, self.noise_px, self.rng = world, float(noise_px), rng
+        #: render and track the right camera on a second thread (results are the same either way)
+        self.camera_thread = bool(camera_thread)
         self._pool: ThreadPoolExecutor | None = None
         # grey images: what the tracker works on (the demo renders colour for display)
         self.renderer = SceneRenderer(world.camera, world.background_plane(), seed=seed,
@@ -210,7 +212,7 @@ class RenderVision:
         return _with_noise(uv, self.noise_px, self.rng)
 
     def measure(self) -> TrackedFeatures:
-        """Render and track both images, the right one on a second thread.
+        """Render and track both images, the right one on a second thread (``camera_thread``).
 
         OpenCV releases the GIL in its rendering and matching calls, so the two cameras run
         side by side. The random draws stay in their sequential order (left image noise,
@@ -228,11 +230,15 @@ class RenderVision:
             img = r.draw(view, offset)
             return img, tracker.track(to_gray(img))
 
-        if self._pool is None:
-            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="avs-right-camera")
-        right = self._pool.submit(side, view_r, noise[1], self.right)
-        img_l, (uv_l, ok_l) = side(view_l, noise[0], self.left)
-        img_r, (uv_r, ok_r) = right.result()
+        if self.camera_thread:
+            if self._pool is None:
+                self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="avs-right-camera")
+            right = self._pool.submit(side, view_r, noise[1], self.right)
+            img_l, (uv_l, ok_l) = side(view_l, noise[0], self.left)
+            img_r, (uv_r, ok_r) = right.result()
+        else:
+            img_l, (uv_l, ok_l) = side(view_l, noise[0], self.left)
+            img_r, (uv_r, ok_r) = side(view_r, noise[1], self.right)
         self.images = (img_l, img_r)
         uv_l, uv_r = self._noisy(uv_l), self._noisy(uv_r)
         return TrackedFeatures(uv_l[0].copy(), uv_r[0].copy(), bool(ok_l[0] and ok_r[0]),
@@ -307,6 +313,10 @@ class RunResult:
         return asdict(self)
 
 
+def _usable_cores() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
 def _rss_mb() -> float:
     """Resident memory of this process [MB] (Linux /proc; NaN elsewhere)."""
     try:
@@ -366,15 +376,21 @@ class Simulation:
     Args:
         run: the run's configuration.
         jacobian_every: compute the true Jacobian (for the metric) every this many ticks.
+        camera_thread: render vision: the right camera on a second thread; default: when
+            this process may use more than one core. Runs are the same either way; a sweep
+            that already keeps every core busy with one run each turns it off.
     """
 
-    def __init__(self, run: RunConfig, jacobian_every: int = 3):
+    def __init__(self, run: RunConfig, jacobian_every: int = 3, camera_thread: bool | None = None):
         self.run_config = run
         seeds = np.random.SeedSequence(run.seed).spawn(3)
         self.world = World(run.world, np.random.default_rng(seeds[0]), dt=run.controller.dt)
         noise = run.world.pixel_noise
         if run.world.vision == "render":
-            self.vision = RenderVision(self.world, noise, np.random.default_rng(seeds[1]), seed=run.seed)
+            if camera_thread is None:
+                camera_thread = _usable_cores() > 1
+            self.vision = RenderVision(self.world, noise, np.random.default_rng(seeds[1]), seed=run.seed,
+                                       camera_thread=camera_thread)
         else:
             self.vision = GeometricVision(self.world, noise, np.random.default_rng(seeds[1]))
         self.controller = AVSController(run.controller, self.world.joint_limits(), (run.world.width, run.world.height))

@@ -45,12 +45,12 @@ CONTROLLERS = (
 )
 
 
-def _one(base: RunConfig, changes: dict) -> dict:
+def _one(base: RunConfig, changes: dict, camera_thread: bool | None = None) -> dict:
     from .sim import Simulation
 
     run = base.with_(**changes)
     try:
-        r = Simulation(run).run()
+        r = Simulation(run, camera_thread=camera_thread).run()
         d = r.to_json()
         d["failed"] = bool(r.lost or not np.isfinite(r.mean_error_px))
         d["error"] = ""
@@ -87,7 +87,8 @@ def run_sweep(base: RunConfig, out: Path, seeds: int = 3, jobs: int | None = Non
                 progress(i + 1, len(todo))
     else:
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            futs = {pool.submit(_one, base, ch): key for key, ch in todo}
+            # every core runs a simulation already: no second camera thread in each
+            futs = {pool.submit(_one, base, ch, False): key for key, ch in todo}
             for i, f in enumerate(as_completed(futs)):
                 results.append((futs[f], f.result()))
                 if progress:

@@ -1,6 +1,6 @@
 """Transition models and the VSTIF split (avs_viz.vstif) against independent ground truth.
 
-Ground truth is a pinhole pair written here in numpy (not avs_viz.camera). Two rigs:
+Ground truth is a pinhole pair written in plain numpy (tests/_rig.py, not avs_viz.camera). Two rigs:
 
 - the *verged* rig of the paper's set-up (f = 324 px, 640x480, b = 0.1 m, each camera toed
   in 2.5 deg, left camera at x = -b/2), seen through an uncalibrated rectification fitted
@@ -12,7 +12,6 @@ Ground truth is a pinhole pair written here in numpy (not avs_viz.camera). Two r
 import numpy as np
 import pytest
 
-from avs_viz.stereo import StereoRectifier
 from avs_viz.vstif import (
     MIN_LANDMARKS,
     MODELS,
@@ -23,59 +22,7 @@ from avs_viz.vstif import (
     split_motion,
 )
 
-F_PX = 324.0
-WIDTH, HEIGHT = 640, 480
-BASELINE = 0.1  # [m]
-K = np.array([[F_PX, 0.0, WIDTH / 2], [0.0, F_PX, HEIGHT / 2], [0.0, 0.0, 1.0]])
-
-
-def rotation(rotvec):
-    """Rodrigues: rotation matrix of a rotation vector [rad]."""
-    theta = np.linalg.norm(rotvec)
-    if theta == 0.0:
-        return np.eye(3)
-    k = rotvec / theta
-    k_x = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
-    return np.eye(3) + np.sin(theta) * k_x + (1 - np.cos(theta)) * k_x @ k_x
-
-
-def rot_y(angle):
-    return rotation(np.array([0.0, angle, 0.0]))
-
-
-def verged_rig(toe_deg=2.5):
-    """(R_world_cam, centre) of the left and right camera, both toed in towards the centre."""
-    toe = np.deg2rad(toe_deg)
-    return (
-        (rot_y(+toe), np.array([-BASELINE / 2, 0.0, 0.0])),
-        (rot_y(-toe), np.array([+BASELINE / 2, 0.0, 0.0])),
-    )
-
-
-def move_rig(rig, R_m, t_m):
-    """The rig after a rigid motion p -> R_m p + t_m of both cameras (world frame)."""
-    return tuple((R_m @ R, R_m @ c + t_m) for R, c in rig)
-
-
-def project(cam, p_world):
-    R_world_cam, centre = cam
-    uvw = ((p_world - centre) @ R_world_cam) @ K.T
-    return uvw[:, :2] / uvw[:, 2:3]
-
-
-def observe(rig, p_world):
-    return project(rig[0], p_world), project(rig[1], p_world)
-
-
-def scene(rng, n, z=(1.2, 1.7)):
-    """Points in front of the rig, spread laterally and in depth (not coplanar), (n, 3) [m]."""
-    return np.column_stack(
-        [rng.uniform(-0.45, 0.45, n), rng.uniform(-0.3, 0.3, n), rng.uniform(*z, n)]
-    )
-
-
-def random_motion(rng, rot_deg=3.0, trans_m=0.03):
-    return rotation(rng.normal(0.0, np.deg2rad(rot_deg), 3)), rng.normal(0.0, trans_m, 3)
+from _rig import BASELINE, F_PX, K, move_rig, observe, random_motion, rotation, scene  # noqa: E402
 
 
 def parallel_xyd(p_cam):
@@ -91,17 +38,6 @@ def rectified_args(rect, rig, rig1, lm, targets):
         rect.rectify(*observe(rig1, lm)),
         rect.rectify(*observe(rig, targets)),
     )
-
-
-@pytest.fixture(scope="module")
-def rig():
-    return verged_rig(2.5)
-
-
-@pytest.fixture(scope="module")
-def rect(rig):
-    rng = np.random.default_rng(100)
-    return StereoRectifier.from_correspondences(*observe(rig, scene(rng, 12)), (WIDTH, HEIGHT))
 
 
 # --- projective model: exact for any rectification -------------------------------------

@@ -1,0 +1,833 @@
+"""The per-tick fast paths against independent ground truth and their slow equivalents.
+
+Covers the unchecked rectification forms (``StereoRectifier.xyd`` / ``.pixels``), the
+eigendecomposition path of ``damped_pinv``, the float-based ``TargetMotionFilter``, the
+controller's cached rectification in ``AVSController._split``, grey rendering, the moved
+target marker, the threaded render vision, the world's pose/target caches and
+``avs_viz.small.median``.
+
+Ground truth is written here in plain numpy: homographies applied by hand, a pinhole
+camera, a matrix built from an SVD with known singular values, a textbook constant-velocity
+Kalman filter with explicit 2x2 matrices.
+"""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from avs_viz.camera import PinholeCamera
+from avs_viz.config import ControllerConfig, RunConfig, WorldConfig
+from avs_viz.control import AVSController, JointLimits, Observation, TargetMotionFilter, damped_pinv
+from avs_viz.errors import ConfigError
+from avs_viz.render import BackgroundPlane, Marker, SceneRenderer
+from avs_viz.sim import Simulation
+from avs_viz.small import median
+from avs_viz.stereo import StereoRectifier
+from avs_viz.vstif import split_motion
+from avs_viz.world import World
+
+# ---------------------------------------------------------------------------------------
+# A verged pinhole pair written in plain numpy (tests/_rig.py), not avs_viz.camera
+# ---------------------------------------------------------------------------------------
+
+from _rig import F_PX, HEIGHT, WIDTH, move_rig, observe, random_motion, rotation, scene  # noqa: E402
+
+
+def apply_h(H, p):
+    """x' = H (x, y, 1), divided by w: plain numpy, (N, 2) -> (N, 2)."""
+    q = np.column_stack([p, np.ones(len(p))]) @ H.T
+    return q[:, :2] / q[:, 2:3]
+
+
+# ---------------------------------------------------------------------------------------
+# 1. StereoRectifier.xyd / .pixels
+# ---------------------------------------------------------------------------------------
+
+
+def reference_xyd(rect, pl, pr):
+    l = apply_h(rect.H_left, pl)
+    r = apply_h(rect.H_right, pr)
+    return np.column_stack([l[:, 0], 0.5 * (l[:, 1] + r[:, 1]), l[:, 0] - r[:, 0]])
+
+
+def reference_pixels(rect, q):
+    x, y, d = q.T
+    left = apply_h(np.linalg.inv(rect.H_left), np.column_stack([x, y]))
+    right = apply_h(np.linalg.inv(rect.H_right), np.column_stack([x - d, y]))
+    return np.hstack([left, right])
+
+
+def test_xyd_matches_the_homographies_and_rectify(rig, rect):
+    rng = np.random.default_rng(1)
+    pl, pr = observe(rig, scene(rng, 25, z=(0.9, 2.5)))
+    # off the epipolar geometry too: the row is then the mean of the two rectified rows
+    pl = pl + rng.normal(0.0, 2.0, pl.shape)
+    pr = pr + rng.normal(0.0, 2.0, pr.shape)
+    px = np.hstack([pl, pr])
+    q = rect.xyd(px)
+    assert q.shape == (25, 3) and q.dtype == np.float64
+    np.testing.assert_allclose(q, reference_xyd(rect, pl, pr), rtol=0, atol=1e-9)
+    np.testing.assert_allclose(q, rect.rectify(pl, pr), rtol=0, atol=1e-10)
+    # the rows genuinely differ (the noise is visible), so y is the documented mean
+    rows_l, rows_r = apply_h(rect.H_left, pl)[:, 1], apply_h(rect.H_right, pr)[:, 1]
+    assert np.abs(rows_l - rows_r).max() > 1.0
+    np.testing.assert_array_equal(px, np.hstack([pl, pr]))  # the input is not modified
+
+
+def test_pixels_matches_the_inverse_homographies_and_unrectify(rig, rect):
+    rng = np.random.default_rng(2)
+    q = reference_xyd(rect, *observe(rig, scene(rng, 25, z=(0.9, 2.5))))
+    q = q + rng.normal(0.0, 3.0, q.shape)  # any (x, y, d), not only observed ones
+    px = rect.pixels(q)
+    assert px.shape == (25, 4) and px.dtype == np.float64
+    np.testing.assert_allclose(px, reference_pixels(rect, q), rtol=0, atol=1e-9)
+    left, right = rect.unrectify(q)
+    np.testing.assert_allclose(px, np.hstack([left, right]), rtol=0, atol=1e-10)
+    # the round trip: on the epipolar geometry, pixels(xyd(p)) = p
+    pl, pr = observe(rig, scene(rng, 10))
+    np.testing.assert_allclose(rect.pixels(rect.xyd(np.hstack([pl, pr]))), np.hstack([pl, pr]), rtol=0, atol=1e-8)
+
+
+@pytest.mark.parametrize("col", [0, 1, 2, 3])
+def test_xyd_nan_row_gives_nan_row_and_leaves_the_others_exact(rig, rect, col):
+    rng = np.random.default_rng(3 + col)
+    pl, pr = observe(rig, scene(rng, 9))
+    px = np.hstack([pl, pr])
+    clean = rect.xyd(px.copy())
+    bad = px.copy()
+    bad[4, col] = np.nan
+    q = rect.xyd(bad)
+    # columns that depend on the NaN pixel: a left pixel feeds x'_l, y'_l (so x, y, d); a
+    # right one feeds x'_r, y'_r (so y and d)
+    depends = [0, 1, 2] if col < 2 else [1, 2]
+    assert np.isnan(q[4, depends]).all()
+    assert not np.isfinite(q[4].sum())  # what the controller checks
+    others = np.arange(9) != 4
+    np.testing.assert_array_equal(q[others], clean[others])
+    np.testing.assert_allclose(q[others], reference_xyd(rect, pl, pr)[others], rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("col", [0, 1, 2])
+def test_pixels_nan_row_gives_nan_row_and_leaves_the_others_exact(rig, rect, col):
+    rng = np.random.default_rng(10 + col)
+    q0 = rect.xyd(np.hstack(observe(rig, scene(rng, 9))))
+    clean = rect.pixels(q0.copy())
+    bad = q0.copy()
+    bad[2, col] = np.nan
+    px = rect.pixels(bad)
+    # x and y feed both images; d only the right one (x - d)
+    depends = [0, 1, 2, 3] if col < 2 else [2, 3]
+    assert np.isnan(px[2, depends]).all()
+    others = np.arange(9) != 2
+    np.testing.assert_array_equal(px[others], clean[others])
+    np.testing.assert_allclose(px[others], reference_pixels(rect, q0)[others], rtol=0, atol=1e-9)
+
+
+# ---------------------------------------------------------------------------------------
+# 2. damped_pinv
+# ---------------------------------------------------------------------------------------
+
+
+def orthonormal(rng, k):
+    Q, _ = np.linalg.qr(rng.normal(size=(k, k)))
+    return Q
+
+
+def expected_damped_pinv(U, s, V, damping):
+    """V diag(g) U^T with g = 1/s for s >= eps = damping * s_max, s / eps^2 below."""
+    eps = damping * s.max()
+    g = np.array([1.0 / v if v >= eps and v > 0 else v / eps**2 for v in s])
+    return (V * g) @ U.T
+
+
+@pytest.mark.parametrize("damping", [1e-4, 1e-3, 0.02, 0.1, 0.5])
+def test_damped_pinv_eigendecomposition_path_against_a_known_svd(damping):
+    """4x7 J = U diag(s) V^T, singular values just above, just below and far below eps."""
+    rng = np.random.default_rng(int(1e6 * damping))
+    U, Vfull = orthonormal(rng, 4), orthonormal(rng, 7)
+    V = Vfull[:, :4]
+    s_max = 420.0
+    eps = damping * s_max
+    for s_rest in ([eps * (1 + 1e-3), eps * (1 - 1e-3), 0.3 * eps],
+                   [0.7 * s_max, eps * (1 + 1e-3), 0.0],
+                   [eps * (1 - 1e-3), 0.05 * eps, 0.0]):
+        s = np.array([s_max, *s_rest])
+        J = (U * s) @ V.T
+        got = damped_pinv(J, damping)
+        want = expected_damped_pinv(U, s, V, damping)
+        assert got.shape == (7, 4)
+        scale = 1.0 / eps  # the largest gain
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-7 * scale)
+        # the threshold matters at this tolerance: the wrong side differs by ~2e-3 relative
+        for i, v in enumerate(s):
+            if abs(v - eps) < 2e-3 * eps:
+                gain = np.linalg.norm(got @ U[:, i])
+                exact, damped = 1.0 / v, v / eps**2
+                assert abs(gain - (exact if v >= eps else damped)) < 1e-6 * scale
+                assert abs(exact - damped) > 1e-3 * scale
+
+
+def test_damped_pinv_above_threshold_is_the_exact_inverse():
+    rng = np.random.default_rng(21)
+    U, V = orthonormal(rng, 4), orthonormal(rng, 7)[:, :4]
+    s = np.array([500.0, 260.0, 80.0, 51.0])  # all >= 0.1 * 500
+    J = (U * s) @ V.T
+    Jp = damped_pinv(J, 0.1)
+    np.testing.assert_allclose(J @ Jp, np.eye(4), atol=1e-12)
+    np.testing.assert_allclose(Jp, np.linalg.pinv(J), rtol=0, atol=1e-14)
+
+
+@pytest.mark.parametrize("damping", [0.0, 1e-6, 5e-5, 0.1])
+def test_damped_pinv_tall_and_svd_paths(damping):
+    """m > n (always the SVD path) and damping < 1e-4 (the SVD path for m <= n)."""
+    rng = np.random.default_rng(31 + int(1e7 * damping))
+    for m, n in ((7, 4), (4, 7), (6, 6)):
+        k = min(m, n)
+        U, V = orthonormal(rng, m)[:, :k], orthonormal(rng, n)[:, :k]
+        s_max = 300.0
+        eps = damping * s_max
+        s = np.array([s_max, 40.0, 1.0, 0.05, 0.5 * eps + 0.02, 0.03][:k])
+        if damping > 0:
+            s[-1] = eps * (1 - 1e-3)  # just below the threshold
+        J = (U * s) @ V.T
+        got = damped_pinv(J, damping)
+        want = expected_damped_pinv(U, s, V, damping)
+        assert got.shape == (n, m)
+        scale = 1.0 / max(eps, s.min())
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-8 * scale)
+
+
+
+def test_damped_pinv_undamped_gives_zero_gain_to_an_exactly_zero_singular_value():
+    """damping = 0 is the plain pseudo-inverse: a rank-deficient J's null direction gets gain 0."""
+    J = np.zeros((4, 7))
+    J[0, 0], J[1, 1], J[2, 2] = 300.0, 40.0, 2.0  # rank 3: the 4th singular value is exactly 0
+    np.testing.assert_allclose(damped_pinv(J, 0.0), np.linalg.pinv(J), atol=1e-12)
+
+@pytest.mark.parametrize("shape", [(4, 7), (7, 4), (4, 4)])
+@pytest.mark.parametrize("damping", [0.0, 1e-5, 0.1])
+def test_damped_pinv_of_zero_is_zero(shape, damping):
+    out = damped_pinv(np.zeros(shape), damping)
+    assert out.shape == shape[::-1]
+    np.testing.assert_array_equal(out, 0.0)
+
+
+# ---------------------------------------------------------------------------------------
+# 3. TargetMotionFilter against a textbook constant-velocity Kalman filter
+# ---------------------------------------------------------------------------------------
+
+
+class ReferenceCV:
+    """Constant-velocity Kalman filter per coordinate, explicit 2x2 matrices, with the
+    manoeuvre restart of avs_viz.control.TargetMotionFilter."""
+
+    def __init__(self, m, dt, meas_noise_px, accel_px_s2, gate):
+        self.m, self.dt, self.gate = m, dt, gate
+        self.R = meas_noise_px**2
+        q = accel_px_s2**2
+        self.F = np.array([[1.0, dt], [0.0, 1.0]])
+        self.Q = q * np.array([[dt**4 / 4, dt**3 / 2], [dt**3 / 2, dt**2]])
+        self.H = np.array([[1.0, 0.0]])
+        self.x = [np.zeros(2) for _ in range(m)]
+        self.P = [np.diag([self.R, 1e4]) for _ in range(m)]
+        self.s = np.zeros(m)
+        self.n = 0
+        self.restarts = 0
+
+    def update(self, dx):
+        dt, R = self.dt, self.R
+        for i in range(self.m):
+            s_prev = self.s[i]
+            s = s_prev + dx[i]
+            self.s[i] = s
+            x_pred = self.F @ self.x[i]
+            P_pred = self.F @ self.P[i] @ self.F.T + self.Q
+            y = s - (self.H @ x_pred)[0]
+            S = (self.H @ P_pred @ self.H.T)[0, 0] + R
+            Kg = (P_pred @ self.H.T)[:, 0] / S
+            if self.n >= 2 and y * y / S > self.gate**2:
+                self.restarts += 1
+                self.x[i] = np.array([s, (s - s_prev) / dt])
+                self.P[i] = np.array([[R, R / dt], [R / dt, 2 * R / dt**2]])
+            else:
+                self.x[i] = x_pred + Kg * y
+                self.P[i] = (np.eye(2) - np.outer(Kg, self.H[0])) @ P_pred
+        self.n += 1
+        return np.array([x[1] for x in self.x]) if self.n >= 2 else np.zeros(self.m)
+
+
+def target_motion(rng, m, dt, v, n_fwd, n_back, noise_px):
+    """Per-tick target motion dx (n, m): positions v t + noise, velocity v then -v."""
+    vel = np.vstack([np.tile(v, (n_fwd, 1)), np.tile(-v, (n_back, 1))])
+    pos = np.cumsum(vel * dt, axis=0)
+    meas = pos + rng.normal(0.0, noise_px, pos.shape)
+    return np.diff(np.vstack([np.zeros(m), meas]), axis=0)
+
+
+@pytest.mark.parametrize("params", [
+    # (meas_noise_px, accel_px_s2, gate, velocities [px/s], min restarts expected)
+    (0.5, 300.0, 4.0, [60.0, -45.0, 150.0, 5.0], 1),  # the controller's defaults
+    (0.3, 20.0, 3.0, [40.0, -25.0, 10.0, 70.0], 3),
+])
+def test_target_motion_filter_equals_a_reference_kalman_filter(params):
+    noise, accel, gate, v, min_restarts = params
+    m, dt = 4, 1.0 / 30.0
+    rng = np.random.default_rng(41)
+    dxs = target_motion(rng, m, dt, np.array(v), 45, 45, noise)
+    f = TargetMotionFilter(m, dt, noise, accel, gate)
+    ref = ReferenceCV(m, dt, noise, accel, gate)
+    for k, dx in enumerate(dxs):
+        restarts_before = ref.restarts
+        v_ref = ref.update(dx)
+        v_got = f.update(dx)
+        assert v_got.shape == (m,)
+        np.testing.assert_allclose(v_got, v_ref, rtol=1e-12, atol=1e-12, err_msg=f"tick {k}")
+        np.testing.assert_allclose(f.x, np.array(ref.x), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(f.P, np.array(ref.P), rtol=1e-12, atol=1e-12)
+        if k < 1:
+            np.testing.assert_array_equal(v_got, 0.0)  # no velocity from one measurement
+        if ref.restarts > restarts_before:  # a restart: the velocity is the last difference
+            hit = [i for i in range(m) if ref.x[i][1] == (dx[i] / dt) and ref.P[i][0, 0] == ref.R]
+            assert hit
+            for i in hit:
+                assert v_got[i] == pytest.approx(dx[i] / dt, rel=1e-12, abs=1e-12)
+    assert ref.restarts >= min_restarts  # the manoeuvre branch was exercised
+    # behaviour: after the reversal the estimate follows the new velocity
+    np.testing.assert_allclose(f.velocity, -np.array(v), rtol=0, atol=0.25 * np.abs(v).max())
+    # the accumulated measurement and the properties
+    s = f.s_meas
+    assert s.shape == (m,) and f.x.shape == (m, 2) and f.P.shape == (m, 2, 2)
+    np.testing.assert_allclose(s, dxs.sum(axis=0), rtol=0, atol=1e-12)
+    np.testing.assert_allclose(s, ref.s, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(f.P, f.P.transpose(0, 2, 1))  # symmetric by construction
+    assert (f.P[:, 0, 0] > 0).all() and (np.linalg.det(f.P) > 0).all()
+    assert f.n == len(dxs)
+    # reset: velocity, state, covariance and the accumulated measurement start over
+    f.reset()
+    np.testing.assert_array_equal(f.velocity, 0.0)
+    np.testing.assert_array_equal(f.x, 0.0)
+    np.testing.assert_array_equal(f.s_meas, 0.0)
+    np.testing.assert_array_equal(f.P, np.tile(np.diag([noise**2, 1e4]), (m, 1, 1)))
+    assert f.n == 0
+    # and after the reset it behaves as a fresh filter
+    ref2 = ReferenceCV(m, dt, noise, accel, gate)
+    for dx in dxs[:10]:
+        np.testing.assert_allclose(f.update(dx), ref2.update(dx), rtol=1e-12, atol=1e-12)
+
+
+def test_target_motion_filter_without_manoeuvre_never_restarts():
+    """A smooth constant-velocity track at the filter's noise: the plain Kalman filter."""
+    m, dt = 4, 1.0 / 30.0
+    rng = np.random.default_rng(43)
+    v = np.array([30.0, -10.0, 30.0, -10.0])
+    dxs = target_motion(rng, m, dt, v, 90, 0, 0.5)
+    f = TargetMotionFilter(m, dt, 0.5, 300.0, 4.0)
+    ref = ReferenceCV(m, dt, 0.5, 300.0, 4.0)
+    for dx in dxs:
+        np.testing.assert_allclose(f.update(dx), ref.update(dx), rtol=1e-12, atol=1e-12)
+    assert ref.restarts == 0
+    np.testing.assert_allclose(f.velocity, v, atol=15.0)
+
+
+def test_target_motion_filter_does_not_restart_before_two_measurements():
+    """A large jump on the second measurement is folded in by the Kalman gain (the
+    restart needs n >= 2 earlier updates); the same jump later restarts the coordinate."""
+    m, dt = 2, 1.0 / 30.0
+    dxs = np.zeros((12, m))
+    dxs[1] = [60.0, -40.0]  # second update: normalised innovation ~300, far above the gate
+    dxs[8] = [-50.0, 30.0]  # a later manoeuvre of the same size
+    f = TargetMotionFilter(m, dt, 0.5, 300.0, 4.0)
+    ref = ReferenceCV(m, dt, 0.5, 300.0, 4.0)
+    restarts = []
+    for dx in dxs:
+        before = ref.restarts
+        np.testing.assert_allclose(f.update(dx), ref.update(dx), rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(f.x, np.array(ref.x), rtol=1e-12, atol=1e-12)
+        restarts.append(ref.restarts - before)
+    assert restarts[1] == 0 and restarts[8] == m
+    np.testing.assert_allclose(f.velocity, [x[1] for x in ref.x], rtol=1e-12, atol=1e-12)
+
+
+# ---------------------------------------------------------------------------------------
+# 4. The controller's cached split equals the public split_motion
+# ---------------------------------------------------------------------------------------
+
+
+def make_observation(rig, lm, target, t):
+    pl, pr = observe(rig, lm)
+    tl, tr = observe(rig, target[None])
+    return Observation(target_left=tl[0], target_right=tr[0], target_ok=True, landmarks_left=pl, landmarks_right=pr,
+                       landmarks_ok=np.ones(len(lm), dtype=bool), t=t, theta=np.zeros(7))
+
+
+def assert_split_equal(a, b, atol=1e-9):
+    for name in ("x_prime", "dx_self", "dx_target", "dx_self_epipolar"):
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name), rtol=0, atol=atol, err_msg=name)
+    assert a.fit_residual_px == pytest.approx(b.fit_residual_px, abs=1e-9)
+
+
+def public_split(rect, prev, obs):
+    return split_motion(rect, prev.landmarks_left, prev.landmarks_right, obs.landmarks_left, obs.landmarks_right,
+                        prev.x_o, obs.x_o, "projective")
+
+
+def stacked_pixels(obs):
+    return np.vstack([np.hstack([obs.landmarks_left, obs.landmarks_right]),
+                      np.concatenate([obs.target_left, obs.target_right])[None]])
+
+
+def test_controller_split_matches_split_motion_and_recalibration_drops_the_cache(rig):
+    rng = np.random.default_rng(51)
+    ctrl = AVSController(ControllerConfig(mode="extended", model="projective"),
+                         JointLimits(-np.pi * np.ones(7), np.pi * np.ones(7), np.ones(7)), (WIDTH, HEIGHT))
+    rect1 = ctrl.calibrate(*observe(rig, scene(rng, 10)))
+    assert ctrl.rectifier is rect1
+    lm = scene(rng, 12)
+    target = np.array([0.05, -0.03, 1.5])
+    rig1 = move_rig(rig, *random_motion(rng))
+    rig2 = move_rig(rig1, *random_motion(rng))
+    prev = make_observation(rig, lm, target, 0.0)
+    obs = make_observation(rig1, lm, target + [0.02, 0.01, -0.01], 1 / 30)  # the target moved
+    obs2 = make_observation(rig2, lm, target + [0.035, 0.02, -0.015], 2 / 30)
+    ctrl._init_landmark_state(len(lm))  # what step() does on the first observation
+
+    split = ctrl._split(prev, obs)
+    assert split is not None
+    assert_split_equal(split, public_split(rect1, prev, obs))
+    assert ctrl.status.landmarks_used == 12 and not ctrl.rejected.any()  # nothing gated out
+    # and the ground truth: where the target would be at k+1 had it not moved
+    vstif = np.concatenate(observe(rig1, target[None]), axis=1)[0]
+    np.testing.assert_allclose(split.x_prime, vstif, rtol=0, atol=1e-6)
+    assert np.abs(split.dx_target).max() > 0.5
+    # the observation is kept rectified for the next tick, and reused there
+    assert ctrl._rect_cache[0] is obs
+    np.testing.assert_allclose(ctrl._rect_cache[1], rect1.xyd(stacked_pixels(obs)), rtol=0, atol=1e-12)
+    split2 = ctrl._split(obs, obs2)
+    assert_split_equal(split2, public_split(rect1, obs, obs2))
+
+    # re-calibration from other marks: a different rectification (same F, other H_left)
+    rect2 = ctrl.calibrate(*observe(rig, scene(rng, 14, z=(1.0, 2.2))))
+    assert ctrl.rectifier is rect2
+    px = stacked_pixels(obs2)
+    assert np.abs(rect2.xyd(px) - rect1.xyd(px)).max() > 1.0  # a stale value would show
+    q, ok = ctrl._rectified(obs2)  # the cache held obs2 under rect1
+    np.testing.assert_allclose(q, rect2.xyd(px), rtol=0, atol=1e-12)
+    assert ok.all()
+    # the cache is by observation, not by time stamp or content: a new observation with the
+    # same time stamp is rectified afresh
+    twin = make_observation(rig1, lm, target, obs2.t)
+    ctrl._rectified(obs2)
+    np.testing.assert_allclose(ctrl._rectified(twin)[0], rect2.xyd(stacked_pixels(twin)), rtol=0, atol=1e-12)
+    obs3 = make_observation(move_rig(rig2, *random_motion(rng)), lm, target + [0.05, 0.03, -0.02], 3 / 30)
+    assert_split_equal(ctrl._split(obs2, obs3), public_split(rect2, obs2, obs3))
+    # ... also when the previous observation was last rectified under the old calibration
+    ctrl.calibrate(*observe(rig, scene(rng, 9)))
+    rect3 = ctrl.rectifier
+    assert_split_equal(ctrl._split(obs2, obs3), public_split(rect3, obs2, obs3))
+    assert_split_equal(ctrl._split(prev, obs), public_split(rect3, prev, obs))
+
+
+# ---------------------------------------------------------------------------------------
+# 5. Grey rendering
+# ---------------------------------------------------------------------------------------
+
+CAM = PinholeCamera(f=F_PX, width=WIDTH, height=HEIGHT)
+BG = BackgroundPlane(point=np.array([0.0, 0.0, 3.0]), normal=np.array([0.0, 0.0, -1.0]), up=np.array([0.0, -1.0, 0.0]),
+                     width=6.0, height=4.5)
+
+
+def facing_marker(center, kind="landmark", index=0, size=0.1, tilt=(0.0, 0.0)) -> Marker:
+    n = np.array([tilt[0], tilt[1], -1.0])
+    return Marker(center=np.asarray(center, dtype=float), normal=n / np.linalg.norm(n), size=size, kind=kind,
+                  index=index, up=np.array([0.0, -1.0, 0.0]))
+
+
+def cam_pose(rvec, t) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = rotation(np.asarray(rvec, dtype=float))
+    T[:3, 3] = t
+    return T
+
+
+def some_markers(rng):
+    kinds = ["landmark"] * 6 + ["calibration"] * 3 + ["target"]
+    return [facing_marker([rng.uniform(-0.5, 0.5), rng.uniform(-0.35, 0.35), rng.uniform(0.9, 2.0)], kind=k, index=i,
+                          size=rng.uniform(0.06, 0.25), tilt=rng.uniform(-0.4, 0.4, 2)) for i, k in enumerate(kinds)]
+
+
+@pytest.fixture(scope="module")
+def world():
+    return World(WorldConfig(vision="geometric"), np.random.default_rng(0))
+
+
+def test_grey_render_is_the_grey_of_the_colour_render(world):
+    """Grey textures are cv2.COLOR_BGR2GRAY of the colour ones, warped: the same image up to
+    the rounding of the (linear) conversion before instead of after the bilinear warps.
+    Measured over 60 poses of both scenes: mean |diff| 0.036-0.043, max 2, at most 1 pixel
+    per image above 1."""
+    rng = np.random.default_rng(61)
+    cases = []
+    markers = some_markers(rng)
+    grey = SceneRenderer(CAM, BG, seed=0, image_noise_gray=0.0, gray=True)
+    colour = SceneRenderer(CAM, BG, seed=0, image_noise_gray=0.0, gray=False)
+    for _ in range(3):
+        cases.append((grey, colour, cam_pose(rng.normal(0, 0.05, 3), rng.normal(0, 0.05, 3)), markers))
+    wg = SceneRenderer(world.camera, world.background_plane(), seed=1, image_noise_gray=0.0, gray=True)
+    wc = SceneRenderer(world.camera, world.background_plane(), seed=1, image_noise_gray=0.0, gray=False)
+    wm = world.static_markers() + [world.target_marker()]
+    for T in world.camera_poses():
+        cases.append((wg, wc, T, wm))
+    cases.append((grey, colour, cam_pose([0, 0, 0], [0, 0, 0]), []))  # background only
+    for g, c, T, mk in cases:
+        ig, ic = g.render(T, mk), c.render(T, mk)
+        assert ig.shape == (HEIGHT, WIDTH) and ig.dtype == np.uint8
+        assert ic.shape == (HEIGHT, WIDTH, 3) and ic.dtype == np.uint8
+        d = np.abs(ig.astype(int) - cv2.cvtColor(ic, cv2.COLOR_BGR2GRAY).astype(int))
+        assert d.mean() < 0.15, d.mean()
+        assert d.max() <= 3, d.max()
+        assert (d > 1).mean() < 1e-3, (d > 1).sum()
+        assert ig.std() > 20  # a textured image, not a flat one
+    # the plain colour (no background plane) is converted the same way
+    plain_g = SceneRenderer(CAM, None, seed=0, image_noise_gray=0.0, gray=True, plain_color=(100, 110, 120))
+    img = plain_g.render(np.eye(4), [])
+    expected = cv2.cvtColor(np.array([[[100, 110, 120]]], np.uint8), cv2.COLOR_BGR2GRAY)[0, 0]
+    np.testing.assert_array_equal(img, expected)
+
+
+def test_grey_render_noise_and_predrawn_offsets(world):
+    r = SceneRenderer(world.camera, world.background_plane(), seed=2, image_noise_gray=2.0, gray=True)
+    markers = world.static_markers() + [world.target_marker()]
+    T = world.camera_poses()[0]
+    clean = r.render(T, markers)
+    noise_free = SceneRenderer(world.camera, world.background_plane(), seed=2, image_noise_gray=0.0, gray=True)
+    np.testing.assert_array_equal(clean, noise_free.render(T, markers, np.random.default_rng(0)))
+    for seed in (0, 1):
+        noisy = r.render(T, markers, np.random.default_rng(seed))
+        assert noisy.shape == (HEIGHT, WIDTH) and noisy.dtype == np.uint8
+        n = noisy.astype(float) - clean
+        assert 1.8 < n.std() < 2.2, n.std()  # sigma 2 (rounded: 2.02)
+        assert abs(n.mean()) < 0.1, n.mean()
+        # independent per pixel: no correlation between neighbours (a colour-style bank,
+        # each value repeated for 3 channels, would give ~2/3 along a row)
+        for a, b in ((n[:, :-1], n[:, 1:]), (n[:-1], n[1:])):
+            assert abs(np.corrcoef(a.ravel(), b.ravel())[0, 1]) < 0.03
+        # render(rng) == render(noise_offset drawn from an equally seeded generator)
+        off = r.draw_noise(np.random.default_rng(seed))
+        np.testing.assert_array_equal(noisy, r.render(T, markers, noise_offset=off))
+    a = r.render(T, markers, np.random.default_rng(0))
+    b = r.render(T, markers, np.random.default_rng(1))
+    assert not np.array_equal(a, b)
+    # one draw per image from the generator, in order
+    g1, g2 = np.random.default_rng(5), np.random.default_rng(5)
+    seq = [r.render(T, markers, g1) for _ in range(2)]
+    offs = [r.draw_noise(g2) for _ in range(2)]
+    for img, off in zip(seq, offs):
+        np.testing.assert_array_equal(img, r.render(T, markers, noise_offset=off))
+    assert not np.array_equal(seq[0], seq[1])
+
+
+def test_views_of_several_cameras_draw_as_single_renders(world):
+    """``views`` computes the marker geometry of all cameras in one pass; each ``draw`` is
+    the image ``render`` gives for that camera alone, noise-free and with noise offsets,
+    also when a marker is seen by one camera only (behind, or seen from its back, by another)."""
+    r = SceneRenderer(world.camera, world.background_plane(), seed=4, image_noise_gray=2.0, gray=True)
+    markers = world.static_markers() + [world.target_marker()]
+    T_l, T_r = world.camera_poses()
+    T_turned = T_l.copy()
+    T_turned[:3, :3] = T_l[:3, :3] @ rotation(np.array([0.0, 0.6, 0.0]))  # half the marks out of view
+    T_behind = T_l.copy()
+    T_behind[:3, 3] = T_l[:3, 3] + 2.0 * world.forward  # amid the marks: some behind, some from the back
+    poses = [T_l, T_r, T_turned, T_behind]
+    views = r.views(poses, markers)
+    assert len(views) == 4
+    counts = [len(v[2]) for v in views]
+    assert counts[0] == len(markers) and counts[2] < counts[0] and counts[3] < counts[0]
+    g = np.random.default_rng(9)
+    offsets = [r.draw_noise(g) for _ in poses]
+    for T, view, off in zip(poses, views, offsets):
+        np.testing.assert_array_equal(r.draw(view), r.render(T, markers))
+        np.testing.assert_array_equal(r.draw(view, off), r.render(T, markers, noise_offset=off))
+    assert not np.array_equal(r.draw(views[0]), r.draw(views[1]))
+
+
+def test_views_paint_far_to_near_per_camera():
+    """Two overlapping markers whose depth order differs between two cameras: each view
+    paints them far to near in its own camera's depth (the nearer one on top)."""
+    n = np.array([1.0, 0.0, -1.0]) / np.sqrt(2.0)  # faces both cameras
+    m1 = Marker(np.array([-0.1, 0.0, 1.0]), n, 0.8, "landmark", 0, up=np.array([0.0, -1.0, 0.0]))
+    m2 = Marker(np.array([0.1, 0.0, 1.5]), n, 0.8, "target", 0, up=np.array([0.0, -1.0, 0.0]))
+    T_a = np.eye(4)  # looks along +z: m1 (z = 1.0) nearer than m2 (z = 1.5)
+    T_b = np.eye(4)  # at x = 2 looking along -x: m2 (x = 0.1) nearer than m1 (x = -0.1)
+    T_b[:3, :3] = np.column_stack([[0.0, 0.0, 1.0], [0.0, 1.0, 0.0], [-1.0, 0.0, 0.0]])
+    T_b[:3, 3] = [2.0, 0.0, 1.25]
+    r = SceneRenderer(CAM, None, seed=0, image_noise_gray=0.0, gray=True, plain_color=(0, 0, 0))
+    views = r.views([T_a, T_b], [m1, m2])
+    for T, view, near, far in ((T_a, views[0], m1, m2), (T_b, views[1], m2, m1)):
+        only_near, only_far = r.render(T, [near]), r.render(T, [far])
+        inside_near = cv2.erode((only_near > 0).astype(np.uint8), np.ones((5, 5), np.uint8)) > 0  # off its AA edge
+        both = inside_near & (only_far > 0)
+        assert both.sum() > 500  # they overlap in this camera
+        img = r.draw(view)
+        np.testing.assert_array_equal(img[both], only_near[both])  # the nearer one on top
+        assert not np.array_equal(img[both], only_far[both])
+        np.testing.assert_array_equal(img, r.render(T, [m2, m1]))  # whatever the list order
+
+
+# ---------------------------------------------------------------------------------------
+# 6. Marker.moved_to
+# ---------------------------------------------------------------------------------------
+
+
+def test_marker_moved_to_equals_a_fresh_marker():
+    rng = np.random.default_rng(71)
+    for kind, up in (("target", np.array([0.0, 0.0, 1.0])), ("landmark", None), ("calibration", np.array([0.3, -1.0, 0.2]))):
+        normal = rng.normal(size=3)
+        normal[2] = -abs(normal[2]) - 0.5
+        c0, c1 = rng.normal(size=3), rng.normal(size=3)
+        m = Marker(c0, normal, 0.12, kind, 3, up=up)
+        before = {k: np.array(getattr(m, k)) for k in ("center", "corners", "_frame", "right_axis", "down_axis", "normal")}
+        moved = m.moved_to(c1)
+        fresh = Marker(c1, normal, 0.12, kind, 3, up=up)
+        for name in ("center", "corners", "_frame", "right_axis", "down_axis", "normal"):
+            assert np.array_equal(getattr(moved, name), getattr(fresh, name)), name
+            assert not getattr(moved, name).flags.writeable, name
+            assert np.array_equal(getattr(m, name), before[name]), name  # the original is unchanged
+        assert (moved.size, moved.kind, moved.index) == (fresh.size, fresh.kind, fresh.index)
+        assert moved is not m and not np.array_equal(moved.center, m.center)
+        np.testing.assert_allclose(moved.corners.mean(axis=0), c1, atol=1e-15)
+        for bad in ([np.nan, 0.0, 1.0], [0.0, np.inf, 1.0]):
+            with pytest.raises(ConfigError):
+                m.moved_to(bad)
+    # the caller's array stays the caller's
+    c = np.array([0.1, 0.2, 1.3])
+    mv = m.moved_to(c)
+    c[0] = 9.0
+    assert mv.center[0] == 0.1
+
+
+def test_moved_marker_renders_as_a_fresh_one():
+    """The renderer's stacked-geometry cache updates only the changed marker each tick."""
+    rng = np.random.default_rng(72)
+    static = some_markers(rng)[:8]
+    target = facing_marker([0.0, 0.0, 1.5], kind="target", size=0.12)
+    r = SceneRenderer(CAM, BG, seed=0, image_noise_gray=0.0, gray=True)
+    T = cam_pose([0.01, -0.02, 0.0], [0.01, 0.0, 0.0])
+    first = r.render(T, static + [target])
+    for c in ([0.05, 0.02, 1.5], [-0.08, 0.04, 1.45]):
+        moved = target.moved_to(c)
+        fresh = facing_marker(c, kind="target", size=0.12)
+        img = r.render(T, static + [moved])  # cached path: one marker changed
+        ref = SceneRenderer(CAM, BG, seed=0, image_noise_gray=0.0, gray=True).render(T, static + [fresh])
+        np.testing.assert_array_equal(img, ref)
+        assert not np.array_equal(img, first)
+
+
+# ---------------------------------------------------------------------------------------
+# 7. Render vision: the second-camera thread changes nothing
+# ---------------------------------------------------------------------------------------
+
+
+class _Done:
+    def __init__(self, value):
+        self._value = value
+
+    def result(self):
+        return self._value
+
+
+class SyncExecutor:
+    """Runs each submitted call at once, on the caller's thread."""
+
+    def __init__(self):
+        self.calls = 0
+
+    def submit(self, fn, *args):
+        self.calls += 1
+        return _Done(fn(*args))
+
+    def shutdown(self, wait=True):
+        pass
+
+
+OBS_FIELDS = ("t", "theta", "target_left", "target_right", "target_ok", "landmarks_left", "landmarks_right",
+              "landmarks_ok")
+
+
+def run_render(n_ticks, sync=False, camera_thread=True):
+    sim = Simulation(RunConfig(duration=2.0, seed=3).with_(vision="render"), camera_thread=camera_thread)
+    if sync:
+        sim.vision._pool = SyncExecutor()
+    obs, cmds = [], []
+    try:
+        for _ in range(n_ticks):
+            rec = sim.tick()
+            obs.append(sim.last_observation)
+            cmds.append(rec.u.copy())
+        images = tuple(im.copy() for im in sim.vision.images)
+        pool = sim.vision._pool
+        phase = sim.controller.phase
+    finally:
+        sim.vision.close()
+    return obs, cmds, images, pool, phase
+
+
+def test_render_vision_threaded_equals_sequential():
+    from concurrent.futures import ThreadPoolExecutor
+
+    n = 40
+    a_obs, a_cmd, a_img, a_pool, phase = run_render(n)
+    b_obs, b_cmd, b_img, _, _ = run_render(n)
+    c_obs, c_cmd, c_img, c_pool, _ = run_render(n, sync=True)
+    d_obs, d_cmd, d_img, d_pool, _ = run_render(n, camera_thread=False)  # as a sweep worker runs
+    assert isinstance(a_pool, ThreadPoolExecutor)  # the threaded run did use the thread
+    assert isinstance(c_pool, SyncExecutor) and c_pool.calls == n
+    assert d_pool is None
+    assert phase == "track"  # the run got past exploration: tracking commands compared too
+    assert sum(o.target_ok for o in a_obs) == n
+    assert any(np.abs(u).max() > 0 for u in a_cmd)
+    for other_obs, other_cmd, other_img in ((b_obs, b_cmd, b_img), (c_obs, c_cmd, c_img), (d_obs, d_cmd, d_img)):
+        for k, (oa, ob) in enumerate(zip(a_obs, other_obs)):
+            for name in OBS_FIELDS:
+                va, vb = getattr(oa, name), getattr(ob, name)
+                assert np.array_equal(va, vb, equal_nan=isinstance(va, np.ndarray) and va.dtype.kind == "f"), (k, name)
+        for k, (ua, ub) in enumerate(zip(a_cmd, other_cmd)):
+            assert np.array_equal(ua, ub), k
+        for ia, ib in zip(a_img, other_img):
+            np.testing.assert_array_equal(ia, ib)
+    # the two cameras really see different images, and the scene moves between ticks
+    assert not np.array_equal(a_img[0], a_img[1])
+    assert not np.array_equal(a_obs[0].landmarks_left, a_obs[-1].landmarks_left)
+
+
+# ---------------------------------------------------------------------------------------
+# 8. World caches
+# ---------------------------------------------------------------------------------------
+
+
+def pinhole_features(cam, poses, p):
+    """[u_l, v_l, u_r, v_r] of world points: p_c = R^T (p - t), u = f X/Z + cx."""
+    f = cam.f
+    cx = cam.width / 2.0 if cam.cx is None else cam.cx
+    cy = cam.height / 2.0 if cam.cy is None else cam.cy
+    out = []
+    for T in poses:
+        R, t = T[:3, :3], T[:3, 3]
+        pc = (p - t) @ R
+        out.append(np.column_stack([f * pc[:, 0] / pc[:, 2] + cx, f * pc[:, 1] / pc[:, 2] + cy]))
+    return np.hstack(out)
+
+
+@pytest.fixture
+def fresh_world():
+    return World(WorldConfig(vision="geometric"), np.random.default_rng(0))
+
+
+def test_world_rig_pose_cache_follows_the_joints(fresh_world):
+    w = fresh_world
+    rng = np.random.default_rng(81)
+    q_now = w.q.copy()
+    q_other = q_now + rng.normal(0.0, 0.1, w.n_joints)
+    T_now = w.T_world_rig()
+    np.testing.assert_allclose(T_now, w.arm.fk(q_now) @ w.T_flange_rig, rtol=0, atol=1e-12)
+    T_other = w.T_world_rig(q_other)
+    np.testing.assert_allclose(T_other, w.arm.fk(q_other) @ w.T_flange_rig, rtol=0, atol=1e-12)
+    assert np.abs(T_other - T_now).max() > 1e-3
+    # back to the current joints after asking about others
+    np.testing.assert_allclose(w.T_world_rig(), T_now, rtol=0, atol=0)
+    # a copy: scribbling on it does not reach the cache
+    T_now[:] = 0.0
+    np.testing.assert_allclose(w.T_world_rig(), w.arm.fk(q_now) @ w.T_flange_rig, rtol=0, atol=1e-12)
+    # camera poses and projections follow the same cache
+    T_l, T_r = w.camera_poses()
+    np.testing.assert_allclose(T_l, w.T_world_rig() @ w.rig.T_rig_cam_left, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(T_r, w.T_world_rig() @ w.rig.T_rig_cam_right, rtol=0, atol=1e-12)
+    # a step moves the arm: the pose follows
+    u = 0.5 * w.arm.velocity_limit * np.sign(rng.normal(size=w.n_joints))
+    w.step(u)
+    assert not np.array_equal(w.q, q_now)
+    T_new = w.T_world_rig()
+    np.testing.assert_allclose(T_new, w.arm.fk(w.q) @ w.T_flange_rig, rtol=0, atol=1e-12)
+    assert np.abs(T_new - w.arm.fk(q_now) @ w.T_flange_rig).max() > 1e-4
+    np.testing.assert_allclose(w.camera_poses()[0], T_new @ w.rig.T_rig_cam_left, rtol=0, atol=1e-12)
+    # the joint vector changed in place: keyed by value, not by identity
+    w.q[0] += 0.05
+    np.testing.assert_allclose(w.T_world_rig(), w.arm.fk(w.q) @ w.T_flange_rig, rtol=0, atol=1e-12)
+
+
+def test_world_target_position_follows_the_path(fresh_world):
+    w = fresh_world
+    lateral = w.lateral
+    np.testing.assert_allclose(w.target_position(), w.target_start, rtol=0, atol=0)
+    w.target_moving = True
+    for _ in range(10):
+        w.step(np.zeros(w.n_joints))
+    d = w.path_distance
+    assert d == pytest.approx(10 * 0.15 / 30.0, rel=1e-12)
+    # the line path (default): d along the image's x direction (d < amplitude)
+    np.testing.assert_allclose(w.target_position(), w.target_start + d * lateral, rtol=0, atol=1e-12)
+    # an explicit distance does not disturb the current one
+    np.testing.assert_allclose(w.target_position(0.1), w.target_start + 0.1 * lateral, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(w.target_position(), w.target_start + d * lateral, rtol=0, atol=1e-12)
+    # a new path restarts the target at its start
+    old_path = w.path
+    at_01 = w.target_position(0.1)  # the old path's point, now in the cache
+    w.set_path("eight", np.random.default_rng(0))
+    np.testing.assert_allclose(w.target_position(0.1), w.target_start + w.path.offset(0.1), rtol=0, atol=1e-12)
+    assert np.linalg.norm(w.target_position(0.1) - at_01) > 1e-2  # not the old path's point
+    assert w.path is not old_path and w.path_distance == 0.0
+    np.testing.assert_allclose(w.target_position(), w.target_start, rtol=0, atol=1e-12)
+    w.step(np.zeros(w.n_joints))
+    d1 = w.path_distance
+    assert d1 == pytest.approx(0.15 / 30.0, rel=1e-12)
+    p = w.target_position()
+    np.testing.assert_allclose(p, w.target_start + w.path.offset(d1), rtol=0, atol=1e-12)
+    # the lemniscate leaves its centre diagonally: (lateral + up) / sqrt(2) (an inflection point)
+    np.testing.assert_allclose(p, w.target_start + d1 * (lateral + w.up) / np.sqrt(2), rtol=0, atol=2e-5)
+    assert np.linalg.norm(p - (w.target_start + d1 * lateral)) > 1e-3  # not the old line
+    # the feature of the target follows it
+    np.testing.assert_allclose(w.true_feature(), pinhole_features(w.camera, w.camera_poses(), p[None])[0],
+                               rtol=0, atol=1e-9)
+
+
+def test_world_true_features_are_pinhole_projections(fresh_world):
+    w = fresh_world
+    rng = np.random.default_rng(83)
+    pts = w.target_start + rng.normal(0.0, 0.3, (15, 3))
+    got = w.true_features(pts)
+    assert got.shape == (15, 4)
+    np.testing.assert_allclose(got, pinhole_features(w.camera, w.camera_poses(), pts), rtol=0, atol=1e-9)
+    # at other joints (explicit q), and the cache returns to the current pose afterwards
+    q = w.q + rng.normal(0.0, 0.05, w.n_joints)
+    poses_q = w.rig.camera_poses(w.arm.fk(q) @ w.T_flange_rig)
+    other = w.true_features(pts, q)
+    np.testing.assert_allclose(other, pinhole_features(w.camera, poses_q, pts), rtol=0, atol=1e-9)
+    assert np.abs(other - got).max() > 1.0
+    np.testing.assert_allclose(w.true_features(pts), got, rtol=0, atol=0)
+    # after a step
+    w.step(0.3 * w.arm.velocity_limit)
+    np.testing.assert_allclose(w.true_features(pts), pinhole_features(w.camera, w.camera_poses(), pts),
+                               rtol=0, atol=1e-9)
+    assert np.abs(w.true_features(pts) - got).max() > 1.0
+
+
+# ---------------------------------------------------------------------------------------
+# 9. small.median
+# ---------------------------------------------------------------------------------------
+
+
+def test_median_equals_numpy_median():
+    rng = np.random.default_rng(91)
+    for n in list(range(1, 16)) + [40, 41]:
+        for _ in range(20):
+            values = (rng.normal(0.0, 10.0, n) * 10.0 ** rng.integers(-3, 4)).tolist()
+            assert median(values) == np.median(values), values
+            assert median(values) == float(np.median(values))
+    # ties and repeated values
+    vals = rng.integers(0, 3, 10).astype(float).tolist()
+    assert median(vals) == np.median(vals)
+    # the caller's list is not reordered
+    v = [3.0, 1.0, 2.0, 0.5]
+    median(v)
+    assert v == [3.0, 1.0, 2.0, 0.5]
