@@ -368,6 +368,27 @@ def clutter_texture(width: int = 2048, height: int = 1536, seed: int = 0) -> tup
 # --------------------------------------------------------------------------------------
 
 
+def _disjoint(rects, width: int, height: int) -> list[tuple[int, int, int, int]]:
+    """Rectangles ``(x0, y0, x1, y1)`` clipped to the image and merged until none overlap
+    (overlapping ones become their bounding box): every pixel of the input is covered once."""
+    out: list[list[int]] = []
+    for x0, y0, x1, y1 in rects:
+        r = [max(int(x0), 0), max(int(y0), 0), min(int(x1), width), min(int(y1), height)]
+        if r[2] <= r[0] or r[3] <= r[1]:
+            continue
+        merged = True
+        while merged:
+            merged = False
+            for o in out:
+                if r[0] < o[2] and o[0] < r[2] and r[1] < o[3] and o[1] < r[3]:
+                    out.remove(o)
+                    r = [min(r[0], o[0]), min(r[1], o[1]), max(r[2], o[2]), max(r[3], o[3])]
+                    merged = True
+                    break
+        out.append(r)
+    return [tuple(r) for r in out]
+
+
 def _gray_readonly(bgr: np.ndarray) -> np.ndarray:
     g = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
     g.setflags(write=False)
@@ -488,14 +509,23 @@ class SceneRenderer:
             self._noise_bank()
         return [(R_cw[i], t_cw[i], warps[i]) for i in range(len(T_cw))]
 
-    def draw(self, view: tuple, noise_offset: int | None = None) -> np.ndarray:
+    def draw(self, view: tuple, noise_offset: int | None = None, windows=None) -> np.ndarray:
         """The image of one of :meth:`views`, with the sensor noise at ``noise_offset``
-        (:meth:`draw_noise`; ``None``: noise-free)."""
+        (:meth:`draw_noise`; ``None``: noise-free).
+
+        ``windows``: rectangles ``(x0, y0, x1, y1)`` [px] (e.g. a tracker's search windows):
+        only the background and noise inside them are drawn, pixel for pixel as in the whole
+        image (the warp and the noise bank are indexed by absolute pixel); the rest of the
+        image is left plain, with the markers drawn on it. ``None``: the whole image.
+        """
         R_cw, t_cw, warps = view
-        img = self._render_background(R_cw, t_cw)
+        rects = None
+        if windows is not None and self.background_downscale == 1:
+            rects = _disjoint(windows, *self._size)
+        img = self._render_background(R_cw, t_cw, rects)
         self._draw_warps(img, warps)
         if noise_offset is not None:
-            self._add_noise_at(img, noise_offset)
+            self._add_noise_at(img, noise_offset, rects)
         return img
 
     def draw_noise(self, rng: np.random.Generator) -> int:
@@ -518,15 +548,18 @@ class SceneRenderer:
         off = c * int(rng.integers(0, (pos.size - img.size) // c + 1))  # whole pixels: equal noise per channel
         self._add_noise_at(img, off)
 
-    def _add_noise_at(self, img: np.ndarray, off: int) -> None:
+    def _add_noise_at(self, img: np.ndarray, off: int, rects: list | None = None) -> None:
         if self.image_noise_gray <= 0:
             return
         pos, neg = self._noise_bank()
         n = img.size
         shape = img.shape
+        p, q = pos[off : off + n].reshape(shape), neg[off : off + n].reshape(shape)
         # Per element only one of pos/neg is non-zero, so two saturating uint8 ops are exact.
-        cv2.add(img, pos[off : off + n].reshape(shape), dst=img)
-        cv2.subtract(img, neg[off : off + n].reshape(shape), dst=img)
+        for sl in [(slice(None), slice(None))] if rects is None else [(slice(y0, y1), slice(x0, x1)) for x0, y0, x1, y1 in rects]:
+            roi = img[sl]
+            cv2.add(roi, p[sl], dst=roi)
+            cv2.subtract(roi, q[sl], dst=roi)
 
     # -- noise ------------------------------------------------------------------------
 
@@ -552,7 +585,7 @@ class SceneRenderer:
         img[:] = self.plain_color
         return img
 
-    def _render_background(self, R_cw: np.ndarray, t_cw: np.ndarray) -> np.ndarray:
+    def _render_background(self, R_cw: np.ndarray, t_cw: np.ndarray, rects: list | None = None) -> np.ndarray:
         bp = self.background_plane
         if bp is None:
             return self._plain()
@@ -560,9 +593,10 @@ class SceneRenderer:
         n_c = R_cw @ bp.normal
         if n_c @ p_c >= -1e-9:  # camera behind (or in) the plane: nothing to see
             return self._plain()
-        return self._warp_background(R_cw, t_cw, p_c, n_c)
+        return self._warp_background(R_cw, t_cw, p_c, n_c, rects)
 
-    def _warp_background(self, R_cw: np.ndarray, t_cw: np.ndarray, p_c: np.ndarray, n_c: np.ndarray) -> np.ndarray:
+    def _warp_background(self, R_cw: np.ndarray, t_cw: np.ndarray, p_c: np.ndarray, n_c: np.ndarray,
+                         rects: list | None = None) -> np.ndarray:
         bp = self.background_plane
         W, H = self._size
         k = self.background_downscale
@@ -587,9 +621,18 @@ class SceneRenderer:
         # INTER_AREA levels: x_0 = (x_l + 0.5) s - 0.5
         L = np.array([[sx, 0.0, 0.5 * (sx - 1.0)], [0.0, sy, 0.5 * (sy - 1.0)], [0.0, 0.0, 1.0]])
         size = (W // k, H // k)
-        img = cv2.warpPerspective(
-            self._bg_levels[level], H0 @ L, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=self.plain_color
-        )
+        if rects is None:
+            img = cv2.warpPerspective(
+                self._bg_levels[level], H0 @ L, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                borderValue=self.plain_color
+            )
+        else:  # only the rectangles, each warped through the homography shifted to its origin
+            img = self._plain()
+            HL = H0 @ L
+            for x0, y0, x1, y1 in rects:
+                shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
+                cv2.warpPerspective(self._bg_levels[level], shift @ HL, (x1 - x0, y1 - y0), img[y0:y1, x0:x1],
+                                    flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=self.plain_color)
         if k > 1:
             img = cv2.resize(img, (W, H), interpolation=cv2.INTER_LINEAR)
         half_axes = np.stack([0.5 * bp.width * bp.right_axis, 0.5 * bp.height * bp.down_axis])  # (2, 3)

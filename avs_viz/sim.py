@@ -108,11 +108,19 @@ class _StereoFeatureTracker:
         self.score = np.ones(len(uv0))
         self._turn = 0
 
-    def track(self, gray: np.ndarray):
+    def windows(self, image_size: tuple[int, int]) -> list[tuple[int, int, int, int]]:
+        """The rectangles the next :meth:`track` reads while every feature is found."""
+        return self.near.windows(image_size, self.pred)
+
+    def track(self, gray: np.ndarray, full_image=None):
+        """Track in ``gray``; when a feature is lost, the wider searches run in
+        ``full_image()`` if given (``gray`` may then hold only the :meth:`windows`)."""
         res = self.near.track(gray, self.pred)
         uv, ok, score = res.uv.copy(), res.ok.copy(), res.score.copy()
         lost = ~ok
         if lost.any():
+            if full_image is not None:
+                gray = full_image()
             pred = np.where(lost[:, None], self.pred, np.nan)
             wide = self.wide.track(gray, pred)
             take = lost & wide.ok
@@ -214,21 +222,30 @@ class RenderVision:
     def measure(self) -> TrackedFeatures:
         """Render and track both images, the right one on a second thread (``camera_thread``).
 
-        OpenCV releases the GIL in its rendering and matching calls, so the two cameras run
-        side by side. The random draws stay in their sequential order (left image noise,
-        right image noise, then the pixel noise of both), so a run is the same with or
-        without the thread.
+        While every feature is found, only the trackers' search windows are rendered (the
+        same pixels as in the whole image; ``images`` then holds them on a plain ground); a
+        lost feature gets the whole image for its wider searches. OpenCV releases the GIL in
+        its rendering and matching calls, so the two cameras run side by side. The random
+        draws stay in their sequential order (left image noise, right image noise, then the
+        pixel noise of both), so a run is the same with or without the thread.
         """
-        from .tracker import to_gray
-
         markers, poses = self._scene()
         r = self.renderer
         view_l, view_r = r.views(poses, markers)  # shared state built here; the threads only read it
         noise = (r.draw_noise(self.rng), r.draw_noise(self.rng))
 
+        size = (self.world.camera.width, self.world.camera.height)
+
         def side(view, offset, tracker):
-            img = r.draw(view, offset)
-            return img, tracker.track(to_gray(img))
+            # only the near search windows are drawn, unless a feature is lost
+            drawn = [r.draw(view, offset, tracker.windows(size))]
+
+            def full_image():
+                drawn.append(r.draw(view, offset))
+                return drawn[-1]
+
+            result = tracker.track(drawn[0], full_image)
+            return drawn[-1], result
 
         if self.camera_thread:
             if self._pool is None:
@@ -417,11 +434,12 @@ class Simulation:
     def tracking(self) -> bool:
         return self.controller.phase == "track"
 
+    _FEATURES = tuple(f.name for f in dataclasses.fields(TrackedFeatures))
+
     def observe(self) -> Observation:
         """What the controller gets this tick; also kept as ``last_observation`` (for display)."""
         m = self.vision.measure()
-        obs = Observation(t=self.world.t, theta=self.world.q.copy(),
-                          **{f.name: getattr(m, f.name) for f in dataclasses.fields(TrackedFeatures)})
+        obs = Observation(t=self.world.t, theta=self.world.q.copy(), **{k: getattr(m, k) for k in self._FEATURES})
         self.last_observation = obs
         return obs
 

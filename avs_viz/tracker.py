@@ -206,14 +206,10 @@ class TemplateTracker:
         quadratic = self.subpixel == "quadratic"
         to_f32 = gray.dtype != np.float32
         for i, (pu, pv) in enumerate(pred.tolist()):
-            if not (abs(pu) < 1e7 and abs(pv) < 1e7) or not self._textured[i]:  # also rejects NaN
+            box = self._window(i, pu, pv, Wimg, Himg)
+            if box is None:
                 continue
-            cu, cv = int(round(pu)), int(round(pv))
-            x0, y0 = max(cu - h - r, 0), max(cv - h - r, 0)
-            x1, y1 = min(cu + h + r + 1, Wimg), min(cv + h + r + 1, Himg)
-            # the window must hold the template at the peak and its 8 neighbours
-            if x1 - x0 < s + 2 or y1 - y0 < s + 2:
-                continue
+            x0, y0, x1, y1 = box
             win = gray[y0:y1, x0:x1]
             if to_f32:
                 win = win.astype(np.float32)
@@ -240,6 +236,29 @@ class TemplateTracker:
                     self.n_updates += 1
         self._uv = uv
         return TrackResult(uv=uv.copy(), score=score, ok=ok)
+
+    def _window(self, i: int, pu: float, pv: float, width: int, height: int) -> tuple[int, int, int, int] | None:
+        """The search window ``(x0, y0, x1, y1)`` [px] of feature ``i`` predicted at
+        ``(pu, pv)`` in a ``width x height`` image; ``None``: no search."""
+        if not (abs(pu) < 1e7 and abs(pv) < 1e7) or not self._textured[i]:  # also rejects NaN
+            return None
+        h, r, s = self.template_size // 2, self.search_radius, self.template_size
+        cu, cv = int(round(pu)), int(round(pv))
+        x0, y0 = max(cu - h - r, 0), max(cv - h - r, 0)
+        x1, y1 = min(cu + h + r + 1, width), min(cv + h + r + 1, height)
+        # the window must hold the template at the peak and its 8 neighbours
+        if x1 - x0 < s + 2 or y1 - y0 < s + 2:
+            return None
+        return x0, y0, x1, y1
+
+    def windows(self, image_size: tuple[int, int], predicted_uv: np.ndarray | None = None) -> list[tuple[int, int, int, int]]:
+        """The image rectangles ``(x0, y0, x1, y1)`` [px] that :meth:`track` reads for these
+        predictions (default: the last good positions) in an image of ``image_size``
+        ``(width, height)``: a renderer need draw no more than these."""
+        pred = self._uv if predicted_uv is None else np.asarray(predicted_uv, dtype=float).reshape(-1, 2)
+        W, H = image_size
+        boxes = (self._window(i, pu, pv, W, H) for i, (pu, pv) in enumerate(pred.tolist()))
+        return [b for b in boxes if b is not None]
 
     @staticmethod
     def _check_image(gray: np.ndarray) -> np.ndarray:

@@ -213,7 +213,6 @@ class Capture:
     tracker_states: list = field(default_factory=list)  # (stereo tracker copy, gray)
     render_inputs: list = field(default_factory=list)  # (T_world_cam, markers)
     fk_inputs: list = field(default_factory=list)  # q
-    images: list = field(default_factory=list)  # BGR
 
 
 def capture(vision: str, ticks: int, warm: int = 15, seed: int = 0) -> Capture:
@@ -240,15 +239,14 @@ def capture(vision: str, ticks: int, warm: int = 15, seed: int = 0) -> Capture:
         counters["renderer.views"] = _Counter(vis.renderer, "views", lambda Ts, markers=(): [(np.array(T), list(markers)) for T in Ts])
         for side in ("left", "right"):
             trk = getattr(vis, side)
-            counters[f"tracker.{side}"] = _Counter(trk, "track", lambda gray, _t=trk: (_clean_copy(_t), gray))
+            # the image as the tracker gets it (in normal tracking only its search windows are drawn)
+            counters[f"tracker.{side}"] = _Counter(trk, "track", lambda gray, full_image=None, _t=trk: (_clean_copy(_t), gray))
             for inner in ("near", "wide", "full"):
                 if hasattr(trk, inner):
                     counters[f"tracker.{side}.{inner}"] = _Counter(getattr(trk, inner), "track")
     try:
         for _ in range(ticks):
             sim.tick()
-            if vision == "render":
-                cap.images.extend(vis.images)
     finally:
         for c in counters.values():
             c.remove()
@@ -341,7 +339,7 @@ def world_rows(cap: Capture, repeats: int) -> list[Row]:
 
 
 def render_rows(cap: Capture, repeats: int) -> list[Row]:
-    """Rendering both images, grey conversion and template tracking (render vision)."""
+    """Rendering both images and template tracking (render vision)."""
     from avs_viz.camera import inv_T
     from avs_viz.tracker import to_gray
 
@@ -563,12 +561,14 @@ def lever_rows(cap: Capture, repeats: int, radii=(10, 20, 30)) -> list[Row]:
 
     rows = []
     vis, w = cap.sim.vision, cap.sim.world
-    gray0 = to_gray(cap.images[0])  # the simulation's images are grey already
+    # whole images of the captured poses (the simulation draws only its search windows)
+    full = [vis.renderer.render(T, m) for T, m in cap.render_inputs]
+    gray0 = to_gray(full[0])
     uv0 = cap.tracker_states[0][0].uv
     for r in radii:
         t = TemplateTracker(search_radius=r)
         t.init(gray0, uv0)
-        grays = [to_gray(im) for im in cap.images[::2]]
+        grays = [to_gray(im) for im in full[::2]]
         rows.append(make_row(f"lever/radius={r}", f"what-if: tracking one image, search radius {r} px", time_calls(
             lambda g: t.track(g, uv0), grays, repeats), 2.0, note=f"{len(uv0)} features"))
     markers = cap.render_inputs[0][1]

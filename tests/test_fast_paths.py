@@ -13,6 +13,8 @@ Kalman filter with explicit 2x2 matrices.
 
 from __future__ import annotations
 
+import copy
+
 import cv2
 import numpy as np
 import pytest
@@ -22,7 +24,7 @@ from avs_viz.config import ControllerConfig, RunConfig, WorldConfig
 from avs_viz.control import AVSController, JointLimits, Observation, TargetMotionFilter, damped_pinv
 from avs_viz.errors import ConfigError
 from avs_viz.render import BackgroundPlane, Marker, SceneRenderer
-from avs_viz.sim import Simulation
+from avs_viz.sim import Simulation, _StereoFeatureTracker
 from avs_viz.small import median
 from avs_viz.stereo import StereoRectifier
 from avs_viz.vstif import split_motion
@@ -552,6 +554,99 @@ def test_views_of_several_cameras_draw_as_single_renders(world):
     assert not np.array_equal(r.draw(views[0]), r.draw(views[1]))
 
 
+def test_drawing_only_windows_gives_the_whole_image_inside_them(world):
+    """``draw(view, offset, windows)``: inside every window (overlapping or running off the
+    image) each pixel is the whole image's, background, markers and noise; outside them the
+    background is not drawn."""
+    from avs_viz.render import _disjoint
+
+    r = SceneRenderer(world.camera, world.background_plane(), seed=4, image_noise_gray=2.0, gray=True)
+    markers = world.static_markers() + [world.target_marker()]
+    rng = np.random.default_rng(83)
+    W, H = world.camera.width, world.camera.height
+    for view in r.views(list(world.camera_poses()), markers):
+        off = r.draw_noise(rng)
+        whole = r.draw(view, off)
+        windows = [(int(x), int(y), int(x + w), int(y + h)) for x, y, w, h in
+                   zip(rng.integers(-40, W, 14), rng.integers(-40, H, 14), rng.integers(10, 90, 14), rng.integers(10, 90, 14))]
+        part = r.draw(view, off, windows)
+        covered = np.zeros((H, W), bool)
+        for x0, y0, x1, y1 in windows:
+            x0, y0 = max(x0, 0), max(y0, 0)
+            covered[y0:y1, x0:x1] = True
+            np.testing.assert_array_equal(part[y0:y1, x0:x1], whole[y0:y1, x0:x1])
+        assert covered.any() and not covered.all()
+        # the disjoint cover of the windows holds all of them, each pixel once
+        rects = _disjoint(windows, W, H)
+        count = np.zeros((H, W), int)
+        for x0, y0, x1, y1 in rects:
+            count[y0:y1, x0:x1] += 1
+        assert count.max() == 1 and (count[covered] == 1).all()
+        outside = count == 0
+        assert (part[outside] != whole[outside]).mean() > 0.5  # the background is left out there
+
+
+def test_tracker_reads_only_its_windows():
+    """``TemplateTracker.windows`` names every pixel ``track`` reads: tracking in an image
+    that is garbage outside them gives the same result as in the real image."""
+    from avs_viz.tracker import TemplateTracker
+
+    rng = np.random.default_rng(84)
+    r = SceneRenderer(CAM, BG, seed=0, image_noise_gray=2.0, gray=True)
+    markers = some_markers(rng)
+    T = np.eye(4)
+    img = r.render(T, markers, np.random.default_rng(1))
+    uv0 = np.array([[CAM.width * 0.5, CAM.height * 0.5], [100.0, 80.0], [500.0, 400.0], [5.0, 240.0], [np.nan, 1.0]])
+    trk = TemplateTracker(search_radius=15)
+    trk.init(img, uv0[:4])
+    trk._uv = uv0[:4].copy()
+    pred = uv0[:4] + rng.uniform(-6, 6, (4, 2))
+    garbage = rng.integers(0, 256, img.shape, dtype=np.uint8)
+    for x0, y0, x1, y1 in trk.windows((CAM.width, CAM.height), pred):
+        garbage[y0:y1, x0:x1] = img[y0:y1, x0:x1]
+    a, b = copy.deepcopy(trk).track(img, pred), copy.deepcopy(trk).track(garbage, pred)
+    np.testing.assert_array_equal(a.uv, b.uv)
+    np.testing.assert_array_equal(a.ok, b.ok)
+    np.testing.assert_array_equal(a.score, b.score)
+    assert a.ok[:3].all()
+
+
+def test_lost_feature_gets_the_whole_image(monkeypatch):
+    """Render vision draws only the near windows while all is found; a lost feature's wider
+    searches run in the whole image (asked for only then), and the run equals one that
+    always draws the whole image."""
+    calls = []
+    orig_track = _StereoFeatureTracker.track
+
+    def counting_track(self, gray, full_image=None):
+        def whole():
+            calls.append(1)
+            return full_image()
+        return orig_track(self, gray, None if full_image is None else whole)
+
+    run = RunConfig(duration=5.0, seed=2).with_(vision="render", occlusions=(("target", 0, 0.3, 0.6),))
+
+    def ticks(n=60):
+        sim = Simulation(run, camera_thread=False)
+        asked = []
+        for _ in range(n):
+            sim.tick()
+            asked.append(len(calls))
+        return [r.u for r in sim.records], [r.x_meas for r in sim.records], asked
+
+    monkeypatch.setattr(_StereoFeatureTracker, "track", counting_track)
+    u_a, x_a, asked = ticks()
+    # a vision that never asks for windows draws the whole image every tick
+    monkeypatch.setattr(_StereoFeatureTracker, "windows", lambda self, size: None)
+    u_b, x_b, _ = ticks()
+    assert asked[10] == 0  # not while everything was found
+    assert 0 < asked[-1] < 60  # while the target was hidden (on 2 images a tick), not every tick
+    for a, b in zip(u_a, u_b):
+        np.testing.assert_array_equal(a, b)
+    for a, b in zip(x_a, x_b):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_views_paint_far_to_near_per_camera():
     """Two overlapping markers whose depth order differs between two cameras: each view
     paints them far to near in its own camera's depth (the nearer one on top)."""
@@ -831,3 +926,4 @@ def test_median_equals_numpy_median():
     v = [3.0, 1.0, 2.0, 0.5]
     median(v)
     assert v == [3.0, 1.0, 2.0, 0.5]
+
