@@ -352,8 +352,16 @@ def render_rows(cap: Capture, repeats: int) -> list[Row]:
     rows = [make_row("render/measure", "both cameras: render + track, the right one on a second thread", time_calls(
         lambda _: vis.measure(), [0] * n_measure, repeats), cap.counts.get("vision.measure", 1.0),
         note="RenderVision.measure on the captured run's last state")]
-    rows.append(make_row("render/render2", "  rendering both grey images, one after the other", time_calls(
+    rows.append(make_row("render/render2", "  rendering both whole grey images, one after the other", time_calls(
         lambda p: (r.render(p[0][0], p[0][1], rng), r.render(p[1][0], p[1][1], rng)), pairs, repeats), None))
+    # what a tick draws while every feature is found: the near search windows only
+    size = (vis.world.camera.width, vis.world.camera.height)
+    left = cap.tracker_states[: len(cap.tracker_states) // 2]
+    windowed = [(r.views([T], m)[0], left[i][0].windows(size)) for i, (T, m) in enumerate(ins[::2]) if i < len(left)]
+    if windowed:
+        rows.append(make_row("render/windows", "  drawing one image's search windows only (what a tick draws)", time_calls(
+            lambda a: r.draw(a[0], 0, a[1]), windowed, repeats), None,
+            note=f"{np.mean([len(w) for _, w in windowed]):.0f} windows, merged where they overlap"))
     poses = [(inv_T(T), m) for T, m in ins]
     bg = time_calls(lambda p: r._render_background(p[0][:3, :3], p[0][:3, 3]), poses, repeats)
     rows.append(make_row("render/background", "    background warp (one image)", bg, None))

@@ -13,7 +13,7 @@ import pytest
 BENCH = Path(__file__).resolve().parents[1] / "bench" / "run.py"
 
 STAGES = {
-    "render/measure", "render/render2", "render/background", "render/markers", "render/noise", "render/tracking",
+    "render/measure", "render/render2", "render/windows", "render/background", "render/markers", "render/noise", "render/tracking",
     "render/track_feature", "render/controller.step", "render/split", "render/jacobian", "render/control_law",
     "render/fk", "render/true_jacobian", "render/tick",
     "geometric/controller.step", "geometric/split", "geometric/rectify+fit", "geometric/jacobian",
