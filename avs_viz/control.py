@@ -122,17 +122,17 @@ class TargetMotionFilter:
 
     @property
     def s_meas(self) -> np.ndarray:
-        """Accumulated target motion, (m,) [px]."""
+        """Accumulated target motion, (m,) [px] (a copy)."""
         return np.array(self._s)
 
     @property
     def x(self) -> np.ndarray:
-        """Per coordinate: position [px] and velocity [px/s], (m, 2)."""
+        """Per coordinate: position [px] and velocity [px/s], (m, 2) (a copy)."""
         return np.array(self._x)
 
     @property
     def P(self) -> np.ndarray:
-        """Per coordinate: the state covariance, (m, 2, 2)."""
+        """Per coordinate: the state covariance, (m, 2, 2) (a copy)."""
         return np.array([[[p00, p01], [p01, p11]] for p00, p01, p11 in self._P])
 
     @property
@@ -490,7 +490,7 @@ class AVSController:
                     break
                 kept.remove(worst)
                 tr, pred, signed, res = fit(kept)
-        except TransitionFitError:
+        except (TransitionFitError, np.linalg.LinAlgError):
             return None
         # qualification: a landmark whose residual keeps pointing the same way is moving,
         # not a reference
@@ -509,7 +509,7 @@ class AVSController:
                 if r2[worst] > max(self.DRIFT_FLOOR_PX, self.DRIFT_RATIO * median([r2[i] for i in without])):
                     drifter = int(idx[worst])
                     kept, tr, pred, res = without, tr2, pred2, r2
-            except TransitionFitError:
+            except (TransitionFitError, np.linalg.LinAlgError):
                 pass
         resid = math.sqrt(sum(res[i] * res[i] for i in kept) / len(kept))
         if not np.isfinite(pred[-1]).all():

@@ -402,7 +402,7 @@ def _texture_to_plane(size_m_x: float, size_m_y: float, n_px_x: int, n_px_y: int
 
 
 class SceneRenderer:
-    """Renders the image of one pinhole camera (BGR uint8).
+    """Renders the image of one pinhole camera (BGR uint8, or grey uint8 with ``gray=True``).
 
     Args:
         camera: intrinsics and image size.
@@ -410,8 +410,8 @@ class SceneRenderer:
             or a tuple ``(point, normal, up, width_m, height_m)``); ``None``: plain colour.
         seed: seeds the textures and the noise bank.
         image_noise_gray: standard deviation of the additive Gaussian noise [grey levels],
-            independent per pixel, the same in the three channels (so the grey image
-            carries exactly this noise), rounded to integers.
+            independent per pixel (the same in the three channels of a colour image, so
+            its grey image carries exactly this noise), rounded to integers.
         texture_dir: optional folder of marker PNGs (see :class:`MarkerTextures`).
         plain_color: BGR of pixels that no surface covers.
         background_size: (width, height) [px] of the background texture.
@@ -514,9 +514,12 @@ class SceneRenderer:
         (:meth:`draw_noise`; ``None``: noise-free).
 
         ``windows``: rectangles ``(x0, y0, x1, y1)`` [px] (e.g. a tracker's search windows):
-        only the background and noise inside them are drawn, pixel for pixel as in the whole
-        image (the warp and the noise bank are indexed by absolute pixel); the rest of the
-        image is left plain, with the markers drawn on it. ``None``: the whole image.
+        only the background and noise inside them are drawn; the rest of the image is left
+        plain, with the markers drawn on it. ``None``: the whole image. Inside the windows
+        the image is the whole image's: the noise bank is indexed by absolute pixel, and each
+        window's background is warped through the homography shifted to its origin, which
+        OpenCV inverts with a different rounding: rare pixels of steeply slanted views can
+        differ by one grey level (none did in the simulated runs).
         """
         R_cw, t_cw, warps = view
         rects = None

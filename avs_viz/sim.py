@@ -183,20 +183,7 @@ class RenderVision:
 
     def _scene(self) -> tuple[list, tuple[np.ndarray, np.ndarray]]:
         """The markers in view now and the two camera poses."""
-        w = self.world
-        t_hidden, lm_hidden = w.hidden_masks()
-        moving = w.config.moving_landmark
-        markers = []
-        for m in self._landmark_markers:
-            if m.kind == "landmark":
-                if lm_hidden[m.index]:
-                    continue
-                if m.index == moving:
-                    m = dataclasses.replace(m, center=w.landmarks[m.index])
-            markers.append(m)
-        if not t_hidden:
-            markers.append(w.target_marker())
-        return markers, w.camera_poses()
+        return self.world.scene_markers(self._landmark_markers), self.world.camera_poses()
 
     def render(self) -> tuple[np.ndarray, np.ndarray]:
         markers, (T_l, T_r) = self._scene()
@@ -223,8 +210,8 @@ class RenderVision:
         """Render and track both images, the right one on a second thread (``camera_thread``).
 
         While every feature is found, only the trackers' search windows are rendered (the
-        same pixels as in the whole image; ``images`` then holds them on a plain ground); a
-        lost feature gets the whole image for its wider searches. OpenCV releases the GIL in
+        whole image's pixels, see :meth:`SceneRenderer.draw`; ``images`` then holds them on a
+        plain ground); a lost feature gets the whole image for its wider searches. OpenCV releases the GIL in
         its rendering and matching calls, so the two cameras run side by side. The random
         draws stay in their sequential order (left image noise, right image noise, then the
         pixel noise of both), so a run is the same with or without the thread.

@@ -615,7 +615,7 @@ class DemoApp:
                                  cy=None if cam.cy is None else (cam.cy + 0.5) / 2 - 0.5)
             self._renderer = SceneRenderer(half, w.background_plane(), seed=self.run.seed,
                                            image_noise_gray=self.run.world.image_noise_gray, background_size=(1024, 768))
-        markers = self._static_markers_for(w) + [w.target_marker()]
+        markers = w.scene_markers(self._static_markers_for(w))  # occluded marks hidden, the moving one moved
         T_l, T_r = w.camera_poses()
         return (self._renderer.render(T_l, markers, self._image_rng), self._renderer.render(T_r, markers, self._image_rng))
 

@@ -308,6 +308,24 @@ class World:
                 out.append(Marker(p, n / np.linalg.norm(n), self.config.marker_size, kind, i, up=self.up))
         return out
 
+    def scene_markers(self, static: list) -> list:
+        """The markers in view now: ``static`` (from :meth:`static_markers`; pass the same
+        objects every tick, a renderer keeps their geometry) without the occluded ones, the
+        moving landmark where it has got to, and the target unless it is occluded."""
+        t_hidden, lm_hidden = self.hidden_masks()
+        moving = self.config.moving_landmark
+        out = []
+        for m in static:
+            if m.kind == "landmark":
+                if lm_hidden[m.index]:
+                    continue
+                if m.index == moving:
+                    m = m.moved_to(self.landmarks[m.index])
+            out.append(m)
+        if not t_hidden:
+            out.append(self.target_marker())
+        return out
+
     def target_marker(self):
         from .render import Marker
 

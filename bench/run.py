@@ -348,12 +348,8 @@ def render_rows(cap: Capture, repeats: int) -> list[Row]:
     rng = np.random.default_rng(1)
     ins = cap.render_inputs
     pairs = [(ins[i], ins[i + 1]) for i in range(0, len(ins) - 1, 2)]
-    n_measure = max(1, len(pairs) // 2)
-    rows = [make_row("render/measure", "both cameras: render + track, the right one on a second thread", time_calls(
-        lambda _: vis.measure(), [0] * n_measure, repeats), cap.counts.get("vision.measure", 1.0),
-        note="RenderVision.measure on the captured run's last state")]
-    rows.append(make_row("render/render2", "  rendering both whole grey images, one after the other", time_calls(
-        lambda p: (r.render(p[0][0], p[0][1], rng), r.render(p[1][0], p[1][1], rng)), pairs, repeats), None))
+    rows = [make_row("render/render2", "  rendering both whole grey images, one after the other", time_calls(
+        lambda p: (r.render(p[0][0], p[0][1], rng), r.render(p[1][0], p[1][1], rng)), pairs, repeats), None)]
     # what a tick draws while every feature is found: the near search windows only
     size = (vis.world.camera.width, vis.world.camera.height)
     left = cap.tracker_states[: len(cap.tracker_states) // 2]
@@ -382,6 +378,17 @@ def render_rows(cap: Capture, repeats: int) -> list[Row]:
     wide_calls = c.get("tracker.left.wide", 0.0) + c.get("tracker.right.wide", 0.0)
     rows[-1].note = f"wide re-acquisition searches: {wide_calls:.2f} per tick"
     return rows
+
+
+def measure_row(cap: Capture, repeats: int) -> Row:
+    """Both cameras as a tick measures them, on the captured run's last state (run after the
+    tick rows: the repeated measurements leave the world where it was)."""
+    vis = cap.sim.vision
+    how = "the right one on a second thread" if vis.camera_thread else "one after the other (one usable core)"
+    n = max(1, cap.ticks // 2)
+    return make_row("render/measure", f"both cameras: render + track, {how}",
+                    time_calls(lambda _: vis.measure(), [0] * n, repeats), cap.counts.get("vision.measure", 1.0),
+                    note="RenderVision.measure on the captured run's last state")
 
 
 def tick_rows(cap: Capture, n_ticks: int) -> list[Row]:
@@ -626,11 +633,14 @@ def run_all(settings: Settings, parts=("stages", "viser", "rtf", "sweep", "scali
         for vision in ("render", "geometric"):
             log(f"capturing {s.capture_ticks} ticks of a {vision}-vision run ...")
             cap = capture(vision, s.capture_ticks, warm=s.warm_ticks)
+            first = len(rows)
             if vision == "render":
                 rows += render_rows(cap, s.repeats)
             rows += controller_rows(cap, s.repeats)
             rows += world_rows(cap, s.repeats)
             rows += tick_rows(cap, s.tick_samples)
+            if vision == "render":
+                rows.insert(first, measure_row(cap, s.repeats))  # listed first, measured last
             if vision == "render":
                 rows += lever_rows(cap, max(1, s.repeats // 2))
     if "viser" in parts:

@@ -556,8 +556,9 @@ def test_views_of_several_cameras_draw_as_single_renders(world):
 
 def test_drawing_only_windows_gives_the_whole_image_inside_them(world):
     """``draw(view, offset, windows)``: inside every window (overlapping or running off the
-    image) each pixel is the whole image's, background, markers and noise; outside them the
-    background is not drawn."""
+    image) each pixel is the whole image's, background, markers and noise, for the rig's
+    views (a steeply slanted view can differ by one grey level at rare pixels, see
+    ``SceneRenderer.draw``); outside them the background is not drawn."""
     from avs_viz.render import _disjoint
 
     r = SceneRenderer(world.camera, world.background_plane(), seed=4, image_noise_gray=2.0, gray=True)
@@ -849,6 +850,35 @@ def test_world_rig_pose_cache_follows_the_joints(fresh_world):
     # the joint vector changed in place: keyed by value, not by identity
     w.q[0] += 0.05
     np.testing.assert_allclose(w.T_world_rig(), w.arm.fk(w.q) @ w.T_flange_rig, rtol=0, atol=1e-12)
+
+
+def test_scene_markers_hide_occluded_marks_and_move_the_moving_landmark():
+    """What render vision draws and what the demo shows: occluded marks left out, the
+    moving landmark where it has got to (as a fresh marker there would be), the target
+    while it is not hidden; the static marker objects themselves are passed on."""
+    w = World(WorldConfig(vision="render", occlusions=(("target", 0, 1.0, 2.0), ("landmark", 5, 0.0, 2.0)),
+                          moving_landmark=3, moving_landmark_start=0.5), np.random.default_rng(0))
+    static = w.static_markers()
+    w.target_moving = True
+    seen = []
+    for _ in range(45):  # 1.5 s of tracking time
+        w.step(np.zeros(w.n_joints))
+        seen.append((w.t_track, w.scene_markers(static)))
+    for t, markers in seen:
+        kinds = [(m.kind, m.index) for m in markers]
+        assert (("target", 0) in kinds) == (not 1.0 <= t <= 2.0), t
+        assert ("landmark", 5) not in kinds
+        lm3 = next(m for m in markers if (m.kind, m.index) == ("landmark", 3))
+        if t > 0.5 + 1e-9:
+            assert lm3 is not static[3]
+        calibration = [m for m in markers if m.kind == "calibration"]
+        assert len(calibration) == sum(m.kind == "calibration" for m in static)
+        assert all(any(m is s for s in static) for m in calibration)
+    last = seen[-1][1]
+    lm3 = next(m for m in last if (m.kind, m.index) == ("landmark", 3))
+    fresh = Marker(w.landmarks[3], static[3].normal, static[3].size, "landmark", 3, up=static[3].up)
+    assert np.array_equal(lm3.corners, fresh.corners)
+    assert np.linalg.norm(lm3.center - static[3].center) > 0.05  # it did move
 
 
 def test_world_target_position_follows_the_path(fresh_world):
