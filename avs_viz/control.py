@@ -233,7 +233,6 @@ class AVSController:
 
     def _init_landmark_state(self, n_landmarks: int) -> None:
         self.rejected = np.zeros(n_landmarks, dtype=bool)
-        self._any_rejected = False
         self._strikes = np.zeros((n_landmarks, self.DRIFT_WINDOW), dtype=bool)
         self._strike_col = 0
         self._last_strike = -10**9
@@ -472,16 +471,16 @@ class AVSController:
         q0, q1 = p0[:-1], p1[:-1]
 
         def fit(rows):
-            """The fit to landmarks ``rows`` (all when None): matrix, prediction of every row
-            of p0, signed residuals (n, 3) and their norms (a list)."""
+            """The fit to landmarks ``rows`` (all when None): the prediction of every row of
+            p0, the landmarks' signed residuals (n, 3) and their norms (a list)."""
             m = fit_matrix(model, q0, q1) if rows is None else fit_matrix(model, q0[rows], q1[rows])
             pred = apply_matrix(model, m, p0)
             signed = pred[:-1] - q1
-            return m, pred, signed, np.sqrt((signed * signed).sum(axis=1)).tolist()
+            return pred, signed, np.sqrt((signed * signed).sum(axis=1)).tolist()
 
         kept = list(range(n))
         try:
-            tr, pred, signed, res = fit(None)
+            pred, signed, res = fit(None)
             while len(kept) > min_lm:
                 # 4 sigma, sigma from the median residual norm (1.54 sigma for 3-D Gaussian residuals)
                 gate = max(c.landmark_gate_px, 4.0 / 1.54 * median([res[i] for i in kept]))
@@ -489,7 +488,7 @@ class AVSController:
                 if res[worst] <= gate:
                     break
                 kept.remove(worst)
-                tr, pred, signed, res = fit(kept)
+                pred, signed, res = fit(kept)
         except (TransitionFitError, np.linalg.LinAlgError):
             return None
         # qualification: a landmark whose residual keeps pointing the same way is moving,
@@ -505,10 +504,10 @@ class AVSController:
         if norms[worst] > self.DRIFT_FLOOR_PX and len(kept) > min_lm + 1:
             without = [i for i in kept if i != worst]
             try:
-                tr2, pred2, _, r2 = fit(without)
+                pred2, _, r2 = fit(without)
                 if r2[worst] > max(self.DRIFT_FLOOR_PX, self.DRIFT_RATIO * median([r2[i] for i in without])):
                     drifter = int(idx[worst])
-                    kept, tr, pred, res = without, tr2, pred2, r2
+                    kept, pred, res = without, pred2, r2
             except (TransitionFitError, np.linalg.LinAlgError):
                 pass
         resid = math.sqrt(sum(res[i] * res[i] for i in kept) / len(kept))
@@ -521,7 +520,7 @@ class AVSController:
         inliers[idx[kept]] = True
         status.inliers = inliers
         status.rejected = self.rejected.copy()
-        if self._any_rejected and not status.notice:
+        if not status.notice and self.rejected.any():
             ids = np.flatnonzero(self.rejected)
             status.notice = f"landmark{'s' if len(ids) > 1 else ''} {', '.join(map(str, ids))} rejected: not stationary"
         return split
@@ -543,7 +542,6 @@ class AVSController:
         newly = (self._strikes.sum(axis=1) >= 3) & ~self.rejected
         if newly.any() and (self.rejected | newly).sum() <= max(1, len(self.rejected) // 4):
             self.rejected |= newly
-            self._any_rejected = True
             # the others' running residuals were measured against fits the drifter dragged
             self._resid_avg[:] = 0.0
             self._strikes[:] = False

@@ -211,10 +211,10 @@ class RenderVision:
 
         While every feature is found, only the trackers' search windows are rendered (the
         whole image's pixels, see :meth:`SceneRenderer.draw`; ``images`` then holds them on a
-        plain ground); a lost feature gets the whole image for its wider searches. OpenCV releases the GIL in
-        its rendering and matching calls, so the two cameras run side by side. The random
-        draws stay in their sequential order (left image noise, right image noise, then the
-        pixel noise of both), so a run is the same with or without the thread.
+        plain ground); a lost feature gets the whole image for its wider searches. OpenCV
+        releases the GIL in its rendering and matching calls, so the two cameras run side by
+        side. The random draws stay in their sequential order (left image noise, right image
+        noise, then the pixel noise of both), so a run is the same with or without the thread.
         """
         markers, poses = self._scene()
         r = self.renderer
