@@ -536,8 +536,13 @@ class SceneRenderer:
         if self.image_noise_gray <= 0:
             return 0
         W, H = self._size
+        return self._noise_offset(rng, self._channels * W * H)
+
+    def _noise_offset(self, rng: np.random.Generator, n: int) -> int:
+        """An offset into the noise bank for an image of ``n`` elements, drawn from ``rng``:
+        whole pixels, so each channel of a pixel gets the same noise."""
         c = self._channels
-        return c * int(rng.integers(0, (self._noise_bank()[0].size - c * W * H) // c + 1))
+        return c * int(rng.integers(0, (self._noise_bank()[0].size - n) // c + 1))
 
     def add_noise(self, img: np.ndarray, rng: np.random.Generator) -> None:
         """Add the sensor noise to ``img`` in place; the bank offset is drawn from ``rng``."""
@@ -548,8 +553,7 @@ class SceneRenderer:
         if img.size > pos.size or img.shape[2:] != ((3,) if c == 3 else ()):
             kind = "BGR" if c == 3 else "grey"
             raise ConfigError(f"expected a {kind} image at most the camera's size, got {img.shape}")
-        off = c * int(rng.integers(0, (pos.size - img.size) // c + 1))  # whole pixels: equal noise per channel
-        self._add_noise_at(img, off)
+        self._add_noise_at(img, self._noise_offset(rng, img.size))
 
     def _add_noise_at(self, img: np.ndarray, off: int, rects: list | None = None) -> None:
         if self.image_noise_gray <= 0:

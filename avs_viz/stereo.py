@@ -399,10 +399,10 @@ class StereoRectifier:
         object.__setattr__(self, "_ops", ops)  # not a field
 
     def _homogeneous(self, pts_left, pts_right) -> np.ndarray:
-        """``[H_l x_l, H_r x_r]`` before the division, (N, 2, 3).
+        """``[H_l x_l, H_r x_r]``, the first two of each divided by the third, (N, 2, 3).
 
         Validation costs as much as the arithmetic here, so finiteness is checked once, on
-        the sum of the products: a NaN or inf in the input always reaches it. Only if the
+        the sum of the results: a NaN or inf in the input always reaches it. Only if the
         sum is not finite are the inputs checked one by one (for the error, or to accept a
         finite input that overflowed).
         """
@@ -412,24 +412,26 @@ class StereoRectifier:
             pl = _as_points("pts_left", pl)
             pr = _as_points("pts_right", pr)
             raise RectificationError(f"pts_left {pl.shape} and pts_right {pr.shape} differ in shape")
-        h = np.concatenate((pl, pr), axis=1) @ self._ops[0]
-        h += self._ops[1]
+        h = self._forward(np.concatenate((pl, pr), axis=1))
         if not math.isfinite(h.sum()):
             _as_points("pts_left", pl)
             _as_points("pts_right", pr)
-        h = h.reshape(-1, 2, 3)
-        h[:, :, :2] /= h[:, :, 2:]
+        return h.reshape(-1, 2, 3)
+
+    def _forward(self, pixels: np.ndarray) -> np.ndarray:
+        """``[H_l x_l, H_r x_r]`` of ``[x_l, y_l, x_r, y_r]`` (N, 4), the first two of each
+        divided by the third, (N, 6)."""
+        h = pixels @ self._ops[0]
+        h += self._ops[1]
+        hv = h.reshape(-1, 2, 3)
+        hv[:, :, :2] /= hv[:, :, 2:]
         return h
 
     def xyd(self, pixels: np.ndarray) -> np.ndarray:
         """Rectified ``(x, y, d)`` of stacked correspondences ``[x_l, y_l, x_r, y_r]``, (N, 4)
         float64 -> (N, 3), unchecked: a row with a NaN gives a NaN row. The per-tick form
         of :meth:`rectify` for callers that validate their own input."""
-        h = pixels @ self._ops[0]
-        h += self._ops[1]
-        hv = h.reshape(-1, 2, 3)
-        hv[:, :, :2] /= hv[:, :, 2:]
-        return h @ self._ops[2]
+        return self._forward(pixels) @ self._ops[2]
 
     def pixels(self, xyd: np.ndarray) -> np.ndarray:
         """Original pixels ``[x_l, y_l, x_r, y_r]``, (N, 4), of rectified ``(x, y, d)``, (N, 3)
