@@ -29,12 +29,17 @@ from functools import cached_property
 
 import numpy as np
 
-from .config import MIN_LANDMARKS, ControllerConfig
-from .errors import AVSError, ConfigError, TransitionFitError
+from . import kernels
+from .config import ControllerConfig
+from .errors import AVSError, ConfigError
 from .jacobian import BroydenJacobian, JacobianEstimator, RLSJacobian, exploration_moves, jacobian_from_exploration
 from .stereo import StereoRectifier
-from .small import eigh_small, median
-from .vstif import VSTIFSplit, apply_matrix, fit_matrix, split_rectified
+from .vstif import VSTIFSplit, split_rectified
+
+
+def _finite(x: np.ndarray) -> bool:
+    """Are all entries of a short vector finite (without numpy's per-call overhead)?"""
+    return all(map(math.isfinite, x.tolist()))
 
 
 @dataclass(frozen=True)
@@ -111,64 +116,45 @@ class TargetMotionFilter:
         self.gate = gate
         self.reset()
 
-    # The state is four coordinates of two numbers each: plain Python floats, one pass per
-    # coordinate, cost a tenth of the numpy calls the same arithmetic would take.
     def reset(self) -> None:
         m = self.m
-        self._s = [0.0] * m  # accumulated measurement per coordinate [px]
-        self._x = [[0.0, 0.0] for _ in range(m)]  # position [px], velocity [px/s]
-        self._P = [[self.R, 0.0, 1e4] for _ in range(m)]  # P00, P01 (= P10), P11
+        self._s = np.zeros(m)  # accumulated measurement per coordinate [px]
+        self._x = np.zeros((m, 2))  # position [px], velocity [px/s]
+        self._P = np.tile([self.R, 0.0, 1e4], (m, 1))  # P00, P01 (= P10), P11
         self.n = 0
 
     @property
     def s_meas(self) -> np.ndarray:
         """Accumulated target motion, (m,) [px] (a copy)."""
-        return np.array(self._s)
+        return self._s.copy()
 
     @property
     def x(self) -> np.ndarray:
         """Per coordinate: position [px] and velocity [px/s], (m, 2) (a copy)."""
-        return np.array(self._x)
+        return self._x.copy()
 
     @property
     def P(self) -> np.ndarray:
         """Per coordinate: the state covariance, (m, 2, 2) (a copy)."""
-        return np.array([[[p00, p01], [p01, p11]] for p00, p01, p11 in self._P])
+        return self._P[:, [0, 1, 1, 2]].reshape(-1, 2, 2)
 
     @property
     def velocity(self) -> np.ndarray:
-        return np.array([x[1] for x in self._x]) if self.n >= 2 else np.zeros(self.m)
+        return self._x[:, 1].copy() if self.n >= 2 else np.zeros(self.m)
 
     def update(self, dx_target: np.ndarray) -> np.ndarray:
-        """Fold in one step's target motion [px]; returns the velocity estimate [px/s]."""
-        dt = self.dt
-        R = self.R
-        q00, q01, q11 = self._q
-        gate2 = self.gate**2
-        check = self.n >= 2
-        for i, dx in enumerate(dx_target.tolist()):
-            s_prev = self._s[i]
-            s = s_prev + dx
-            self._s[i] = s
-            x = self._x[i]
-            P = self._P[i]
-            # predict
-            x0 = x[0] + dt * x[1]
-            P00 = P[0] + 2 * dt * P[1] + dt * dt * P[2] + q00
-            P01 = P[1] + dt * P[2] + q01
-            P11 = P[2] + q11
-            y = s - x0
-            S = P00 + R
-            K0 = P00 / S
-            K1 = P01 / S
-            if check and y * y / S > gate2:
-                # manoeuvre (a reversal): restart this coordinate from the last two
-                # measurements, x = (s, (s - s_prev) / dt), so the feed-forward turns round at once
-                x[0], x[1] = s, (s - s_prev) / dt
-                P[0], P[1], P[2] = R, R / dt, 2 * R / dt**2
-            else:
-                x[0], x[1] = x0 + K0 * y, x[1] + K1 * y
-                P[0], P[1], P[2] = (1 - K0) * P00, (1 - K0) * P01, P11 - K1 * P01
+        """Fold in one step's target motion [px]; returns the velocity estimate [px/s].
+
+        Per coordinate (compiled: :func:`avs_viz.kernels.kalman_cv_update`): predict with
+        ``x <- F x``, ``P <- F P F^T + Q``, ``F = [[1, dt], [0, 1]]``; correct with the
+        measurement ``s``, or restart from the last two measurements when the normalised
+        innovation exceeds the gate (from the third update on).
+        """
+        dx = np.ascontiguousarray(dx_target, dtype=float)
+        if dx.shape != (self.m,):
+            raise ValueError(f"update expects ({self.m},) target motion, got {dx.shape}")
+        kernels.kalman_cv_update(self._s, self._x, self._P, dx, self.dt, self.R,
+                                 *self._q, self.gate**2, self.n >= 2)
         self.n += 1
         return self.velocity
 
@@ -214,6 +200,7 @@ class AVSController:
     # ------------------------------------------------------------------ set-up
     @property
     def x_od(self) -> np.ndarray:
+        """The desired feature ``[x1, y1, x2, y2]`` [px]: ``config.x_od``, else the image centres."""
         if self.config.x_od is not None:
             return np.asarray(self.config.x_od, dtype=float)
         w, h = self.image_size
@@ -233,10 +220,8 @@ class AVSController:
 
     def _init_landmark_state(self, n_landmarks: int) -> None:
         self.rejected = np.zeros(n_landmarks, dtype=bool)
-        self._strikes = np.zeros((n_landmarks, self.DRIFT_WINDOW), dtype=bool)
-        self._strike_col = 0
-        self._last_strike = -10**9
-        self._n_judged = 0
+        self._n_rejected = 0
+        self._recent: deque[int] = deque(maxlen=self.DRIFT_WINDOW)  # the last judgements' drifters (-1: none)
         self._resid_avg = np.zeros((n_landmarks, 3))
 
     def _restart(self) -> None:
@@ -305,6 +290,7 @@ class AVSController:
         """One control tick: observation in, joint-velocity command out [rad/s], (n,)."""
         if self.rectifier is None:
             raise AVSError("controller not calibrated: call calibrate() with the stereo marks first")
+        self._check(obs)
         if self.rejected is None or len(self.rejected) != len(obs.landmarks_ok):
             self._init_landmark_state(len(obs.landmarks_ok))
         if self.phase == "explore":
@@ -317,6 +303,20 @@ class AVSController:
         self._prev = obs
         self.status.u = u.copy()
         return u
+
+    def _check(self, obs: Observation) -> None:
+        """Refuse an observation whose arrays do not fit together (the compiled per-tick
+        arithmetic reads them unchecked)."""
+        L = obs.landmarks_ok.shape[0] if isinstance(obs.landmarks_ok, np.ndarray) else -1
+        shapes = ((obs.landmarks_left, (L, 2), np.float64), (obs.landmarks_right, (L, 2), np.float64),
+                  (obs.landmarks_ok, (L,), np.bool_), (obs.target_left, (2,), np.float64),
+                  (obs.target_right, (2,), np.float64), (obs.theta, (self.n,), np.float64))
+        for a, shape, dtype in shapes:
+            if not (isinstance(a, np.ndarray) and a.shape == shape and a.dtype == dtype):
+                raise AVSError(
+                    "observation arrays must be float64 landmarks_left and landmarks_right (L, 2), bool "
+                    f"landmarks_ok (L,), float64 target_left and target_right (2,) and theta ({self.n},); got "
+                    + ", ".join(f"{getattr(a, 'dtype', type(a).__name__)} {getattr(a, 'shape', '')}" for a, _, _ in shapes))
 
     def _explore(self, obs: Observation) -> np.ndarray:
         """Exploratory joint moves with the target still; J0 by least squares (METHOD Sec. 5)."""
@@ -358,14 +358,13 @@ class AVSController:
         status.mode, status.model = c.mode, c.model
         status.x_prime = None
         status.notice = ""
-        if not obs.target_ok or not np.isfinite(x_o).all():
+        if not obs.target_ok or not _finite(x_o):
             # lost: decay to a stop, freeze the estimate, forget the target's motion
             status.notice = "target lost: slowing to a stop, Jacobian frozen; searching"
             self.filter.reset()
             return 0.5 * self.status.u
-        if prev is not None and prev.target_ok and np.isfinite(prev.x_o).all():
+        if prev is not None and prev.target_ok and _finite(prev.x_o):
             dtheta = obs.theta - prev.theta
-            dx_obs = x_o - prev.x_o
             if c.mode == "extended":
                 split = self._split(prev, obs)
                 if split is not None and not self._plausible(split, est.J @ dtheta):
@@ -388,7 +387,7 @@ class AVSController:
                         status.notice = ("fewer than 3 usable landmarks: no VSTIF, so this tick runs as "
                                          "conventional AVS with the Jacobian frozen")
             else:
-                est.update(dtheta, dx_obs)
+                est.update(dtheta, x_o - prev.x_o)
         v_ro = self.filter.velocity if c.mode == "extended" else None
         u, v_ro = servo_command(c, est.J, self.x_od, x_o, obs.theta, v_ro, self._pending, self.theta_home)
         status.v_target = v_ro
@@ -408,8 +407,9 @@ class AVSController:
     @staticmethod
     def _plausible(split: VSTIFSplit, dx_expected: np.ndarray) -> bool:
         """Does the VSTIF's self-motion agree, loosely, with what the Jacobian expects?"""
-        miss = np.linalg.norm(split.dx_self_epipolar - dx_expected)
-        return bool(np.isfinite(miss) and miss <= 5.0 + 0.5 * np.linalg.norm(dx_expected))
+        expected = dx_expected.tolist()
+        miss = math.dist(split.dx_self_epipolar.tolist(), expected)
+        return math.isfinite(miss) and miss <= 5.0 + 0.5 * math.hypot(*expected)
 
     def _rectified(self, obs: Observation) -> tuple[np.ndarray, np.ndarray]:
         """Rectified landmarks and target of ``obs``, (L+1, 3) (target last), and which rows
@@ -418,16 +418,9 @@ class AVSController:
         cached = self._rect_cache
         if cached is not None and cached[0] is obs:
             return cached[1], cached[2]
-        n_lm = len(obs.landmarks_ok)
-        px = np.empty((n_lm + 1, 4))
-        px[:n_lm, :2] = obs.landmarks_left
-        px[:n_lm, 2:] = obs.landmarks_right
-        px[n_lm, :2] = obs.target_left
-        px[n_lm, 2:] = obs.target_right
-        q = self.rectifier.xyd(px)  # a NaN pixel gives a NaN row
-        ok = np.isfinite(q.sum(axis=1))
-        ok[:n_lm] &= obs.landmarks_ok
-        ok[n_lm] = True
+        H_left, H_right = self.rectifier.homographies
+        q, ok = kernels.rectify_observation(H_left, H_right, obs.landmarks_left, obs.landmarks_right, obs.landmarks_ok,
+                                            obs.target_left, obs.target_right)
         self._rect_cache = (obs, q, ok)
         return q, ok
 
@@ -442,85 +435,35 @@ class AVSController:
         ticks is not stationary and is rejected for good. With too few landmarks the
         ``paper`` model (3) stands in; with fewer than 3 there is no VSTIF.
 
-        Per tick this is one rectification (the previous observation's is kept), one
-        transition fit (more only when a landmark is left out or judged) and a few dozen
-        small numpy operations; the landmark bookkeeping runs on Python lists.
+        Per tick this is one rectification (the previous observation's is kept) and one
+        call of the compiled :func:`avs_viz.kernels.qualified_split`: one transition fit,
+        more only when a landmark is left out or judged.
         """
         c = self.config
         q_prev, ok_prev = self._rectified(prev)
         q_obs, ok_obs = self._rectified(obs)
-        usable = ok_prev & ok_obs
-        usable[:-1] &= ~self.rejected
-        sel = np.flatnonzero(usable)  # usable landmarks, then the target (always last)
-        idx = sel[:-1]
-        n = len(idx)
         status = self.status
-        model = c.model
-        min_lm = MIN_LANDMARKS[model]
-        self._fallback = n < min_lm
+        try:
+            code, used, n, n_kept, target_pred, inliers, drifter, resid = kernels.qualified_split(
+                q_prev, ok_prev, q_obs, ok_obs, self.rejected, kernels.MODEL_IDS[c.model], c.landmark_gate_px,
+                self._resid_avg, self.DRIFT_ALPHA, self.DRIFT_FLOOR_PX, self.DRIFT_RATIO)
+        except np.linalg.LinAlgError:  # an SVD or eigh that did not converge
+            return None
+        self._fallback = used != kernels.MODEL_IDS[c.model]
+        if code == kernels.SPLIT_TOO_FEW:
+            status.landmarks_used = n
+            return None
         if self._fallback:
-            model = "paper"
-            min_lm = MIN_LANDMARKS[model]
-            if n < min_lm:
-                status.landmarks_used = n
-                return None
             status.notice = (f"only {n} usable landmarks: the {c.model} model falls back to the paper's 3x3 "
                              "model, Jacobian frozen")
-        p0 = q_prev[sel]  # (n + 1, 3): landmarks at k, target at k
-        p1 = q_obs[sel]
-        q0, q1 = p0[:-1], p1[:-1]
-
-        def fit(rows):
-            """The fit to landmarks ``rows`` (all when None): the prediction of every row of
-            p0, the landmarks' signed residuals (n, 3) and their norms (a list)."""
-            m = fit_matrix(model, q0, q1) if rows is None else fit_matrix(model, q0[rows], q1[rows])
-            pred = apply_matrix(model, m, p0)
-            signed = pred[:-1] - q1
-            return pred, signed, np.sqrt((signed * signed).sum(axis=1)).tolist()
-
-        kept = list(range(n))
-        try:
-            pred, signed, res = fit(None)
-            while len(kept) > min_lm:
-                # 4 sigma, sigma from the median residual norm (1.54 sigma for 3-D Gaussian residuals)
-                gate = max(c.landmark_gate_px, 4.0 / 1.54 * median([res[i] for i in kept]))
-                worst = max(kept, key=res.__getitem__)
-                if res[worst] <= gate:
-                    break
-                kept.remove(worst)
-                pred, signed, res = fit(kept)
-        except (TransitionFitError, np.linalg.LinAlgError):
+        if code != kernels.OK:
             return None
-        # qualification: a landmark whose residual keeps pointing the same way is moving,
-        # not a reference
-        avg = self._resid_avg
-        avg_idx = (1 - self.DRIFT_ALPHA) * avg[idx] + self.DRIFT_ALPHA * signed
-        avg[idx] = avg_idx
-        # a drifter's running mean residual stands out; it also drags the fit (and so the
-        # others' residuals) along, so the worst suspect is judged by a fit without it
-        norms = np.sqrt((avg_idx * avg_idx).sum(axis=1)).tolist()
-        drifter = None
-        worst = max(kept, key=norms.__getitem__)
-        if norms[worst] > self.DRIFT_FLOOR_PX and len(kept) > min_lm + 1:
-            without = [i for i in kept if i != worst]
-            try:
-                pred2, _, r2 = fit(without)
-                if r2[worst] > max(self.DRIFT_FLOOR_PX, self.DRIFT_RATIO * median([r2[i] for i in without])):
-                    drifter = int(idx[worst])
-                    kept, pred, res = without, pred2, r2
-            except (TransitionFitError, np.linalg.LinAlgError):
-                pass
-        resid = math.sqrt(sum(res[i] * res[i] for i in kept) / len(kept))
-        if not np.isfinite(pred[-1]).all():
-            return None
-        split = split_rectified(self.rectifier, pred[-1:], p0[-1:], prev.x_o, obs.x_o, resid)
-        self._note_drifter(drifter)
-        status.landmarks_used = len(kept)
-        inliers = np.zeros(len(self.rejected), dtype=bool)
-        inliers[idx[kept]] = True
+        split = split_rectified(self.rectifier, target_pred, q_prev[-1], prev.x_o, obs.x_o, resid)
+        self._note_drifter(None if drifter < 0 else drifter)
+        status.landmarks_used = n_kept
         status.inliers = inliers
         status.rejected = self.rejected.copy()
-        if not status.notice and self.rejected.any():
+        if not status.notice and self._n_rejected:
             ids = np.flatnonzero(self.rejected)
             status.notice = f"landmark{'s' if len(ids) > 1 else ''} {', '.join(map(str, ids))} rejected: not stationary"
         return split
@@ -531,25 +474,23 @@ class AVSController:
     def _note_drifter(self, drifter: int | None) -> None:
         """Record this tick's drift judgement; reject a landmark that drifted on 3 of the
         last ``DRIFT_WINDOW`` ticks (at most a quarter of the landmarks are ever given up)."""
-        self._strike_col = (self._strike_col + 1) % self.DRIFT_WINDOW
-        self._strikes[:, self._strike_col] = False
-        if drifter is not None:
-            self._strikes[drifter, self._strike_col] = True
-            self._last_strike = self._n_judged
-        self._n_judged += 1
-        if self._n_judged - self._last_strike > self.DRIFT_WINDOW:
-            return  # no strike left in the window
-        newly = (self._strikes.sum(axis=1) >= 3) & ~self.rejected
-        if newly.any() and (self.rejected | newly).sum() <= max(1, len(self.rejected) // 4):
-            self.rejected |= newly
+        recent = self._recent
+        recent.append(-1 if drifter is None else drifter)
+        struck = [i for i in recent if i >= 0]
+        if len(struck) < 3:
+            return
+        newly = [i for i in set(struck) if struck.count(i) >= 3 and not self.rejected[i]]
+        if newly and self._n_rejected + len(newly) <= max(1, len(self.rejected) // 4):
+            self.rejected[newly] = True
+            self._n_rejected += len(newly)
             # the others' running residuals were measured against fits the drifter dragged
             self._resid_avg[:] = 0.0
-            self._strikes[:] = False
+            recent.clear()
 
     def _guard(self, theta: np.ndarray, u: np.ndarray) -> np.ndarray:
         """No non-finite or out-of-limit command ever leaves the controller."""
         u = np.asarray(u, dtype=float)
-        if u.shape != (self.n,) or not np.isfinite(u).all():
+        if u.shape != (self.n,):
             self.status.notice = "non-finite command suppressed"
             return np.zeros(self.n)
         c = self.config
@@ -559,14 +500,12 @@ class AVSController:
             # do not drive further into a joint limit (margin covers the pipeline latency)
             margin = 0.02 + vmax * c.dt * (c.latency_ticks + 1)
             self._guard_for = c
-            self._guard_lims = (1.0 / vmax, lim.upper - margin, lim.lower + margin)
-        inv_vmax, hi, lo = self._guard_lims
-        scale = (np.abs(u) * inv_vmax).max()
-        if scale > 1.0:
-            u = u / scale
-        stop = ((theta >= hi) & (u > 0)) | ((theta <= lo) & (u < 0))
-        if stop.any():
-            u = np.where(stop, 0.0, u)
+            self._guard_lims = tuple(np.ascontiguousarray(a, dtype=float)
+                                     for a in (1.0 / vmax, lim.upper - margin, lim.lower + margin))
+        u, finite = kernels.guard(theta, u, *self._guard_lims)
+        if not finite:
+            self.status.notice = "non-finite command suppressed"
+            return np.zeros(self.n)
         return u
 
 
@@ -591,18 +530,17 @@ def servo_command(c: ControllerConfig, J: np.ndarray, x_od: np.ndarray, x_o: np.
     Returns:
         ``(u, v_ro)``: joint velocity (n,) [rad/s] before clamping, and the feed-forward used.
     """
+    J = np.ascontiguousarray(J, dtype=float)
     m, n = J.shape
-    v = np.zeros(m) if v_ro is None else np.asarray(v_ro, dtype=float)
-    x_pred = np.array(x_o, dtype=float)
-    if c.latency_ticks > 0:
-        for u_p in pending:
-            x_pred += J @ u_p * c.dt
-        x_pred += v * (c.latency_ticks * c.dt)
-    J_pinv = damped_pinv(J, c.damping)
-    u = J_pinv @ (c.gain * (x_od - x_pred) - v)
-    if c.null_gain > 0 and theta_home is not None:
-        w = c.null_gain * (theta_home - theta)
-        u += w - J_pinv @ (J @ w)  # (I - J^+ J) w
+    v = np.zeros(m) if v_ro is None else np.ascontiguousarray(v_ro, dtype=float)
+    x_od, x_o, theta = (np.ascontiguousarray(a, dtype=float) for a in (x_od, x_o, theta))
+    pend = np.array(pending, dtype=float).reshape(-1, n) if c.latency_ticks > 0 and len(pending) else np.zeros((0, n))
+    home = np.zeros(0) if theta_home is None else np.ascontiguousarray(theta_home, dtype=float)
+    if not (x_od.shape == x_o.shape == v.shape == (m,) and theta.shape == (n,) and home.shape in ((0,), (n,))):
+        raise ValueError(f"servo_command: J {J.shape} needs x_od, x_o, v_ro ({m},) and theta, theta_home ({n},); got "
+                         f"{x_od.shape}, {x_o.shape}, {v.shape}, {theta.shape}, {home.shape}")
+    u = kernels.servo(J, x_od, x_o, theta, v, pend, int(c.latency_ticks), float(c.dt), float(c.gain),
+                      float(c.damping), float(c.null_gain), home)
     return u, v.copy()
 
 
@@ -622,26 +560,7 @@ def damped_pinv(J: np.ndarray, damping: float) -> np.ndarray:
     the eigenvalues carry an absolute error of ~1e-16 sigma_max^2, and every kept one is at
     least ``eps^2``. Below ``damping = 1e-4`` (eps^2 < 1e-8 sigma_max^2) the SVD is used.
     """
-    m, n = J.shape
-    if damping < 1e-4 or m > n:
-        return _damped_pinv_svd(J, damping)
-    JJt = J @ J.T
-    lam, U = eigh_small(JJt)
-    if not lam[-1] > 0:
-        return np.zeros((n, m))
-    w = np.maximum(lam, damping * damping * lam[-1])
-    return J.T @ ((U / w) @ U.T)
-
-
-def _damped_pinv_svd(J: np.ndarray, damping: float) -> np.ndarray:
-    """:func:`damped_pinv` by the SVD of ``J``."""
-    U, s, Vt = np.linalg.svd(J, full_matrices=False)
-    if s.size == 0 or not s[0] > 0:
-        return np.zeros((J.shape[1], J.shape[0]))
-    eps = damping * s[0]
-    # a singular value at rounding level (np.linalg.pinv's rcond) is a null direction: gain 0
-    live = s > 1e-15 * s[0]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        gain = np.where(live & (s >= eps), 1.0 / np.where(live, s, 1.0), s / max(eps * eps, 1e-300))
-    gain[~live] = 0.0
-    return (Vt.T * gain) @ U.T
+    J = np.ascontiguousarray(J, dtype=float)
+    if J.ndim != 2:
+        raise ValueError(f"damped_pinv expects a 2-D matrix, got shape {J.shape}")
+    return kernels.damped_pinv(J, float(damping))

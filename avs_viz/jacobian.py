@@ -26,6 +26,7 @@ import math
 
 import numpy as np
 
+from . import kernels
 from .errors import ConfigError
 
 
@@ -42,7 +43,7 @@ class JacobianEstimator:
     """
 
     def __init__(self, J0: np.ndarray, min_step: float = 1e-5):
-        J0 = np.array(J0, dtype=float)
+        J0 = np.array(J0, dtype=float, order="C")  # C order: the compiled update takes one layout
         if J0.ndim != 2 or not np.isfinite(J0).all():
             raise ConfigError("initial Jacobian must be a finite (m, n) matrix")
         if min_step < 0:
@@ -62,11 +63,7 @@ class JacobianEstimator:
 
         Non-finite input, a tiny ``dtheta`` or a frozen estimator leave the state as it was.
         """
-        dtheta = np.asarray(dtheta, dtype=float).reshape(-1)
-        dx = np.asarray(dx, dtype=float).reshape(-1)
-        m, n = self.J.shape
-        if dtheta.shape != (n,) or dx.shape != (m,):
-            raise ValueError(f"update expects dtheta ({n},) and dx ({m},), got {dtheta.shape} and {dx.shape}")
+        dtheta, dx = self._checked(dtheta, dx)
         # |dtheta| as np.linalg.norm computes it for a vector: sqrt(dtheta . dtheta)
         if self.frozen or not _finite(dtheta, dx) or math.sqrt(dtheta @ dtheta) < self.min_step:
             self.n_skipped += 1
@@ -79,11 +76,20 @@ class JacobianEstimator:
         self.n_updates += 1
         return True
 
+    def _checked(self, dtheta, dx) -> tuple[np.ndarray, np.ndarray]:
+        """``dtheta`` (n,) and ``dx`` (m,) as contiguous float64; a wrong shape raises ValueError."""
+        dtheta = np.ascontiguousarray(dtheta, dtype=float).reshape(-1)
+        dx = np.ascontiguousarray(dx, dtype=float).reshape(-1)
+        m, n = self.J.shape
+        if dtheta.shape != (n,) or dx.shape != (m,):
+            raise ValueError(f"update expects dtheta ({n},) and dx ({m},), got {dtheta.shape} and {dx.shape}")
+        return dtheta, dx
+
     def _update(self, dtheta: np.ndarray, dx: np.ndarray) -> np.ndarray | None:
         raise NotImplementedError
 
     def reset(self, J0: np.ndarray) -> None:
-        self.J = np.array(J0, dtype=float)
+        self.J = np.array(J0, dtype=float, order="C")
         self.n_updates = 0
         self.n_skipped = 0
 
@@ -111,23 +117,20 @@ class RLSJacobian(JacobianEstimator):
         self.trace_max = float(trace_max)
         self.P = np.eye(self.J.shape[1]) * self.p0  # (n, n)
 
-    def _update(self, dtheta, dx):
-        P = self.P
-        Pd = P @ dtheta  # (n,)
-        s = self.rho + dtheta @ Pd
-        if not s > 0:
-            return None
-        # a[:, None] * b is np.outer(a, b) without its argument handling
-        J_new = self.J + (dx - self.J @ dtheta)[:, None] * Pd / s
-        P_new = (P - Pd[:, None] * Pd / s) / self.rho
-        # P stays exactly symmetric: P0 is, and every term above is (Pd_i Pd_j = Pd_j Pd_i)
-        tr = P_new.trace()
-        if not np.isfinite(tr) or tr <= 0:
-            return None
-        if tr > self.trace_max:
-            P_new *= self.trace_max / tr
-        self.P = P_new
-        return J_new
+    def update(self, dtheta: np.ndarray, dx: np.ndarray) -> bool:
+        # J += (dx - J dtheta) (P dtheta)^T / s, P = (P - P dtheta dtheta^T P / s) / rho,
+        # s = rho + dtheta^T P dtheta; then trace(P) <= trace_max (compiled: kernels.rls_update)
+        dtheta, dx = self._checked(dtheta, dx)
+        if self.frozen:
+            self.n_skipped += 1
+            return False
+        self.J, self.P, updated = kernels.rls_update(self.J, self.P, dtheta, dx, self.rho, self.trace_max,
+                                                     self.min_step)
+        if updated:
+            self.n_updates += 1
+        else:
+            self.n_skipped += 1
+        return updated
 
     def reset(self, J0: np.ndarray) -> None:
         super().reset(J0)

@@ -497,7 +497,9 @@ class Simulation:
         return rec
 
     def run(self, progress=None, max_explore_ticks: int = 600) -> RunResult:
-        """Explore, then track for the configured duration; returns the summary."""
+        """Explore, then track for the configured duration; returns the summary. The
+        compiled kernels are made ready first (:func:`warm_up`), outside the wall time."""
+        warm_up()
         t0 = time.perf_counter()
         while not self.tracking:
             self.tick()
@@ -530,6 +532,24 @@ class Simulation:
             tick_ms_last_min=float(np.mean(s.tick_last)) * 1e3 if s.tick_last else float("nan"),
             rss_mb_start=self._rss_start, rss_mb_end=_rss_mb(),
         )
+
+
+_warmed_up = False
+
+
+def warm_up() -> float:
+    """Make the controller's compiled kernels (:mod:`avs_viz.kernels`) ready: numba compiles
+    them on first use (about 30 s on a 2-core machine, once per install: the result is
+    cached beside the package) and loads them from that cache later (about 0.5 s). This
+    runs a short geometric-vision simulation, once per process, so that the first real run
+    or the demo's first tick does not pay for it. Returns the seconds it took (0 once done)."""
+    global _warmed_up
+    if _warmed_up:
+        return 0.0
+    _warmed_up = True
+    t0 = time.perf_counter()
+    Simulation(RunConfig(duration=0.1, settle_s=0.0, seed=0).with_(vision="geometric")).run()
+    return time.perf_counter() - t0
 
 
 def run_once(run: RunConfig, progress=None) -> RunResult:

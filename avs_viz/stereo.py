@@ -49,12 +49,12 @@ vergence-shifted ones (about -5 px there). The choice changes nothing for the
 
 from __future__ import annotations
 
-import math
 import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from . import kernels
 from .errors import RectificationError
 
 METHODS = ("auto", "8point", "ransac", "lmeds")
@@ -375,71 +375,45 @@ class StereoRectifier:
             H_inv = np.linalg.inv(H)
             H_inv.setflags(write=False)
             object.__setattr__(self, f"_{name}_inv", H_inv)
-        # Both images' homographies as one block operator each way: rectify and unrectify
-        # run several times a tick, where numpy's per-call overhead (not the arithmetic) is
-        # the cost. Forward: [x_l, y_l, x_r, y_r] @ fwd + fwd_b = [H_l x_l, H_r x_r] (6,).
-        fwd = np.zeros((4, 6))
-        fwd[0:2, 0:3] = self.H_left[:, :2].T
-        fwd[2:4, 3:6] = self.H_right[:, :2].T
-        fwd_b = np.concatenate([self.H_left[:, 2], self.H_right[:, 2]])
-        # (x'_l, x'_l/w, ..) -> (x, (y'_l + y'_r)/2, x'_l - x'_r): exact (one rounding each)
-        to_xyd = np.zeros((6, 3))
-        to_xyd[0, 0] = to_xyd[0, 2] = 1.0
-        to_xyd[1, 1] = to_xyd[4, 1] = 0.5
-        to_xyd[3, 2] = -1.0
-        # Inverse: (x, y, d) -> (x, y, x - d, y) (exact), then the inverse homographies.
-        split = np.array([[1.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 1.0], [0.0, 0.0, -1.0, 0.0]])
-        inv = np.zeros((4, 6))
-        inv[0:2, 0:3] = self._H_left_inv[:, :2].T
-        inv[2:4, 3:6] = self._H_right_inv[:, :2].T
-        inv_b = np.concatenate([self._H_left_inv[:, 2], self._H_right_inv[:, 2]])
-        ops = (fwd, fwd_b, to_xyd, split, inv, inv_b)
-        for a in ops:
+        # contiguous float64 copies for the compiled per-tick maps (kernels.xyd, .pixels)
+        mats = tuple(np.ascontiguousarray(a, dtype=float) for a in (self.H_left, self.H_right, self._H_left_inv,
+                                                                     self._H_right_inv))
+        for a in mats:
             a.setflags(write=False)
-        object.__setattr__(self, "_ops", ops)  # not a field
+        object.__setattr__(self, "_mats", mats)  # not a field
 
-    def _homogeneous(self, pts_left, pts_right) -> np.ndarray:
-        """``[H_l x_l, H_r x_r]``, the first two of each divided by the third, (N, 2, 3).
+    @property
+    def homographies(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(H_left, H_right)``, (3, 3) each, C-contiguous and read-only."""
+        return self._mats[0], self._mats[1]
 
-        Validation costs as much as the arithmetic here, so finiteness is checked once, on
-        the sum of the results: a NaN or inf in the input always reaches it. Only if the
-        sum is not finite are the inputs checked one by one (for the error, or to accept a
-        finite input that overflowed).
-        """
-        pl = np.asarray(pts_left, dtype=float)
-        pr = np.asarray(pts_right, dtype=float)
-        if not (pl.ndim == 2 and pl.shape[1] == 2 and pr.shape == pl.shape):
-            pl = _as_points("pts_left", pl)
-            pr = _as_points("pts_right", pr)
+    @property
+    def inverses(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(H_left^-1, H_right^-1)``, (3, 3) each, C-contiguous and read-only."""
+        return self._mats[2], self._mats[3]
+
+    def _checked_pixels(self, pts_left, pts_right) -> np.ndarray:
+        """Validated ``[x_l, y_l, x_r, y_r]`` (N, 4) of two (N, 2) point arrays."""
+        pl = _as_points("pts_left", pts_left)
+        pr = _as_points("pts_right", pts_right)
+        if pr.shape != pl.shape:
             raise RectificationError(f"pts_left {pl.shape} and pts_right {pr.shape} differ in shape")
-        h = self._forward(np.concatenate((pl, pr), axis=1))
-        if not math.isfinite(h.sum()):
-            _as_points("pts_left", pl)
-            _as_points("pts_right", pr)
-        return h.reshape(-1, 2, 3)
-
-    def _forward(self, pixels: np.ndarray) -> np.ndarray:
-        """``[H_l x_l, H_r x_r]`` of ``[x_l, y_l, x_r, y_r]`` (N, 4), the first two of each
-        divided by the third, (N, 6)."""
-        h = pixels @ self._ops[0]
-        h += self._ops[1]
-        hv = h.reshape(-1, 2, 3)
-        hv[:, :, :2] /= hv[:, :, 2:]
-        return h
+        return np.concatenate((pl, pr), axis=1)
 
     def xyd(self, pixels: np.ndarray) -> np.ndarray:
         """Rectified ``(x, y, d)`` of stacked correspondences ``[x_l, y_l, x_r, y_r]``, (N, 4)
-        float64 -> (N, 3), unchecked: a row with a NaN gives a NaN row. The per-tick form
-        of :meth:`rectify` for callers that validate their own input."""
-        return self._forward(pixels) @ self._ops[2]
+        C-contiguous float64 -> (N, 3), unchecked: a row with a NaN gives a NaN row. The
+        per-tick form of :meth:`rectify` for callers that validate their own input."""
+        if pixels.ndim != 2 or pixels.shape[1] != 4:
+            raise RectificationError(f"pixels must have shape (N, 4) of [x_l, y_l, x_r, y_r], got {pixels.shape}")
+        return kernels.xyd(self._mats[0], self._mats[1], pixels)
 
     def pixels(self, xyd: np.ndarray) -> np.ndarray:
         """Original pixels ``[x_l, y_l, x_r, y_r]``, (N, 4), of rectified ``(x, y, d)``, (N, 3)
-        float64, unchecked: the per-tick form of :meth:`unrectify`."""
-        h = (xyd @ self._ops[3]) @ self._ops[4]
-        h += self._ops[5]
-        hv = h.reshape(-1, 2, 3)
-        return (hv[:, :, :2] / hv[:, :, 2:]).reshape(-1, 4)
+        C-contiguous float64, unchecked: the per-tick form of :meth:`unrectify`."""
+        if xyd.ndim != 2 or xyd.shape[1] != 3:
+            raise RectificationError(f"xyd must have shape (N, 3), got {xyd.shape}")
+        return kernels.pixels(self._mats[2], self._mats[3], xyd)
 
     def rectify(self, pts_left, pts_right) -> np.ndarray:
         """Rectified ``(x, y, d)`` of correspondences (eq. 14).
@@ -450,12 +424,12 @@ class StereoRectifier:
         Returns:
             (N, 3): ``x = x'_l``, ``y = (y'_l + y'_r) / 2``, ``d = x'_l - x'_r`` [rectified px].
         """
-        return self._homogeneous(pts_left, pts_right).reshape(-1, 6) @ self._ops[2]
+        return self.xyd(self._checked_pixels(pts_left, pts_right))
 
     def row_residual(self, pts_left, pts_right) -> np.ndarray:
         """``|y'_l - y'_r|`` of correspondences, (N,) [rectified px]; 0 on the epipolar geometry."""
-        h = self._homogeneous(pts_left, pts_right)
-        return np.abs(h[:, 0, 1] - h[:, 1, 1])
+        h = kernels.forward(self._mats[0], self._mats[1], self._checked_pixels(pts_left, pts_right))
+        return np.abs(h[:, 1] - h[:, 4])
 
     def unrectify(self, xyd) -> tuple[np.ndarray, np.ndarray]:
         """Original pixels of rectified points (inverse of :meth:`rectify`, eq. 25).
@@ -471,7 +445,7 @@ class StereoRectifier:
         q = np.asarray(xyd, dtype=float)
         if q.ndim != 2 or q.shape[1] != 3:
             raise RectificationError(f"xyd must have shape (N, 3), got {q.shape}")
-        px = self.pixels(q)
+        px = self.pixels(np.ascontiguousarray(q))
         return px[:, :2], px[:, 2:]
 
     @classmethod

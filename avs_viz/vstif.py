@@ -17,20 +17,46 @@ is predicted at step k+1 from landmarks seen at both steps. Three models (METHOD
     acts as :math:`G T G^{-1}` (METHOD.md Sec. 2).
 
 All fits are linear least squares when more than the minimum number of landmarks is given.
-They run every 33 ms tick, so they use a few dozen small numpy operations (one LAPACK
-call: a thin SVD of at most (L, 4), or a 16x16 eigh) and no OpenCV.
+``paper`` and ``affine`` solve it by a thin SVD of the column-scaled design (a minimal set
+of landmarks can be ill-conditioned, and the normal equations would square that).
+
+The projective DLT normalises both point sets with the landmarks' centroid and RMS spread
+at k, the same scale on all three axes (Hartley): :math:`a = N \\tilde{q}(k)`,
+:math:`b = N \\tilde{q}(k+1)`. Not per axis: ``d`` spreads ~20 times less than ``x`` and
+``y``, and stretching it to unit spread weights its pixel noise ~20 times more in the
+algebraic error; with 12 landmarks at 0.5 px noise that made the mean prediction error
+4.6 px against 0.6 px with isotropic scaling (measured, 200 random rig motions). Each
+landmark gives three equations :math:`h_j \\cdot a - b_j \\, (h_4 \\cdot a) = 0`, ``j = 1..3``
+(:math:`h_j` the rows of ``H``), i.e. :math:`\\mathcal{A} h = 0` with ``h`` (16,). ``h`` is
+the eigenvector of the smallest eigenvalue of the 16x16 :math:`\\mathcal{A}^T \\mathcal{A}`,
+which has the block form
+
+.. math::
+
+    \\mathcal{A}^T \\mathcal{A} =
+    \\begin{bmatrix} I_3 \\otimes G & -[A_1\\, A_2\\, A_3]^T \\\\
+    -[A_1\\, A_2\\, A_3] & A^T \\mathrm{diag}(|b|^2) A \\end{bmatrix}, \\quad
+    G = A^T A, \\; A_j = A^T \\mathrm{diag}(b_j) A
+
+(``A`` stacks the ``a``). One 16x16 ``eigh`` is cheaper than the SVD of the design and as
+exact (~1e-11 px on noise-free landmarks) unless the spectral gap is small (the minimal 5
+landmarks): then the SVD of the design is used. Finally :math:`H = N^{-1} H_n N`, scaled
+so that the centroid keeps homogeneous weight 1.
+
+The fits and maps run every 33 ms tick, several times while landmarks are qualified; their
+arithmetic is compiled (:mod:`avs_viz.kernels`), and this module validates input and turns
+the kernels' result codes into :class:`~avs_viz.errors.TransitionFitError`.
 """
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from . import kernels
 from .errors import TransitionFitError
-from .small import eigh_small
 
 if TYPE_CHECKING:
     from .stereo import StereoRectifier
@@ -38,16 +64,9 @@ if TYPE_CHECKING:
 MODELS = ("paper", "affine", "projective")
 MIN_LANDMARKS = {"paper": 3, "affine": 4, "projective": 5}
 
-# Relative singular value of a (column-scaled) design matrix below which the landmarks are
-# treated as degenerate.
-_RANK_TOL = 1e-10
-# Below this ratio of the two smallest to the largest eigenvalue of the DLT's normal matrix,
-# the projective fit falls back to an SVD of the design (eigh would lose > ~1e-10 relative).
-_EIGH_GAP_MIN = 1e-6
-
 def _as_xyd(name: str, a) -> np.ndarray:
-    """Validate an (N, 3) array of rectified ``(x, y, d)``, returned as float64."""
-    a = np.asarray(a, dtype=float)
+    """Validate an (N, 3) array of rectified ``(x, y, d)``, returned as C-contiguous float64."""
+    a = np.ascontiguousarray(a, dtype=float)
     if a.ndim != 2 or a.shape[1] != 3:
         raise TransitionFitError(f"{name} must have shape (N, 3) of rectified (x, y, d), got {a.shape}")
     if not np.isfinite(a).all():
@@ -55,196 +74,37 @@ def _as_xyd(name: str, a) -> np.ndarray:
     return a
 
 
-def _t_coords(name: str, q: np.ndarray) -> np.ndarray:
-    """:math:`t = (x, y, 1) / d` (eq. 14-15), (N, 3)."""
-    d = q[:, 2]
-    if not d.all():
-        raise TransitionFitError(f"{name} has a zero disparity: t = (x, y, 1)/d is undefined")
-    inv_d = 1.0 / d
-    t = q * inv_d[:, None]
-    t[:, 2] = inv_d
-    return t
+def _model_id(model: str) -> int:
+    mid = kernels.MODEL_IDS.get(model)
+    if mid is None:
+        raise ValueError(f"unknown transition model {model!r}; expected one of {MODELS}")
+    return mid
 
 
-def _from_t(t: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`_t_coords`: ``(x, y, d) = (t0/t2, t1/t2, 1/t2)`` (eq. 24), (N, 3)."""
-    w = t[:, 2]
-    if not w.all():
-        raise TransitionFitError("a predicted point has t_2 = 0 (infinite disparity)")
-    inv = 1.0 / w
-    q = t * inv[:, None]
-    q[:, 2] = inv
-    return q
-
-
-def _lstsq(D: np.ndarray, Y: np.ndarray, what: str) -> np.ndarray:
-    """``argmin_B |D B - Y|`` (D (N, p), Y (N, 3)) by a thin SVD of the column-scaled ``D``.
-
-    An SVD and not the normal equations: a minimal set of landmarks (3 for ``paper``, 4 for
-    ``affine``) can be ill-conditioned, and squaring its condition number cost up to 2e-4 px
-    on noise-free data in 200 random trials (the SVD: < 1e-9 px). Column scaling changes the
-    conditioning, not the solution.
-    """
-    ms = (D * D).sum(axis=0) * (1.0 / len(D))  # (p,)
-    if not ms.all():
-        raise TransitionFitError(f"degenerate landmarks for the {what} model (a coordinate is 0)")
-    s = 1.0 / np.sqrt(ms)
-    U, S, Vt = np.linalg.svd(D * s, full_matrices=False)
-    if not S[-1] > _RANK_TOL * S[0]:
-        raise TransitionFitError(f"degenerate landmarks for the {what} model (rank-deficient fit)")
-    return (Vt.T * (s[:, None] / S)) @ (U.T @ Y)  # (p, 3)
-
-
-def _fit_paper(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
-    """``M`` (3, 3) with :math:`t(k+1) \\approx M t(k)` (eq. 23).
-
-    Least squares row by row, :math:`M = T_1^T (T_0^T)^+ = [t_l(k+1)][t_l(k)]^+` (``T`` stacks
-    the landmarks' ``t`` as rows; the exact inverse for three landmarks).
-    """
-    return _lstsq(_t_coords("ref_k", q0), _t_coords("ref_k1", q1), "paper").T
-
-
-def _fit_affine(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
-    """``[A | c]`` (3, 4) with :math:`t(k+1) \\approx A t(k) + c`, fitted on centred ``t``."""
-    t0 = _t_coords("ref_k", q0)
-    t1 = _t_coords("ref_k1", q1)
-    mu = t0.sum(axis=0) * (1.0 / len(t0))
-    D = np.ones((len(t0), 4))
-    D[:, :3] = t0 - mu
-    B = _lstsq(D, t1, "affine")  # (4, 3): t1 = (t0 - mu) B[:3] + B[3]
-    Ac = np.empty((3, 4))
-    Ac[:, :3] = B[:3].T
-    Ac[:, 3] = B[3] - mu @ B[:3]
-    return Ac
-
-
-def _fit_projective(q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
-    """4x4 homography ``H`` with :math:`\\tilde{q}(k+1) \\sim H \\tilde{q}(k)` (normalised DLT).
-
-    Both point sets are normalised with the landmarks' centroid and RMS spread at k, the
-    same scale on all three axes (Hartley): :math:`a = N \\tilde{q}(k)`,
-    :math:`b = N \\tilde{q}(k+1)`. Not per axis: ``d`` spreads ~20 times less than ``x`` and
-    ``y``, and stretching it to unit spread weights its pixel noise ~20 times more in the
-    algebraic error; with 12 landmarks at 0.5 px noise that made the mean prediction error
-    4.6 px against 0.6 px with isotropic scaling (measured, 200 random rig motions).
-
-    Each landmark gives three equations :math:`h_j \\cdot a - b_j \\, (h_4 \\cdot a) = 0`,
-    ``j = 1..3`` (:math:`h_j` the rows of ``H``), i.e. :math:`\\mathcal{A} h = 0` with
-    ``h`` (16,). ``h`` is the eigenvector of the smallest eigenvalue of the 16x16
-    :math:`\\mathcal{A}^T \\mathcal{A}`, which has the block form
-
-    .. math::
-
-        \\mathcal{A}^T \\mathcal{A} =
-        \\begin{bmatrix} I_3 \\otimes G & -[A_1\\, A_2\\, A_3]^T \\\\
-        -[A_1\\, A_2\\, A_3] & A^T \\mathrm{diag}(|b|^2) A \\end{bmatrix}, \\quad
-        G = A^T A, \\; A_j = A^T \\mathrm{diag}(b_j) A
-
-    (``A`` stacks the ``a``), computed as one product of the (3L, 16) design with itself
-    (fewer numpy calls than assembling the blocks). One 16x16 ``eigh`` is cheaper than
-    the SVD of the design and as exact (~1e-11 px on noise-free landmarks) unless the
-    spectral gap is small (the minimal 5 landmarks): then the SVD is used. Finally
-    :math:`H = N^{-1} H_n N`, scaled so that the centroid keeps homogeneous weight 1.
-    """
-    n = len(q0)
-    mu = q0.sum(axis=0) * (1.0 / n)
-    c0 = q0 - mu
-    ms = (c0 * c0).sum() * (1.0 / (3 * n))  # mean square per axis
-    if not ms > 0.0:
-        raise TransitionFitError("all landmarks coincide: degenerate for the projective model")
-    s = 1.0 / math.sqrt(ms)
-    a = np.ones((n, 4))
-    np.multiply(c0, s, out=a[:, :3])
-    b = q1 - mu
-    b *= s  # (n, 3)
-    # The design (3n, 16), rows h_j . a - b_j (h_4 . a): one product gives A^T A (the
-    # block form above, to rounding) in 8 numpy calls instead of ~16 block assignments.
-    D = np.zeros((n, 3, 16))
-    D[:, 0, 0:4] = a
-    D[:, 1, 4:8] = a
-    D[:, 2, 8:12] = a
-    np.multiply(b[:, :, None], a[:, None, :], out=D[:, :, 12:])
-    np.negative(D[:, :, 12:], out=D[:, :, 12:])
-    D = D.reshape(3 * n, 16)
-    AtA = D.T @ D
-    lam, V = eigh_small(AtA)
-    if lam[1] > _EIGH_GAP_MIN * lam[15]:
-        h = V[:, 0]
-    else:
-        # Small spectral gap (few landmarks, e.g. the minimal 5): the eigenvector of the
-        # squared system would lose ~eps * lam15 / lam1; take the SVD of the design itself.
-        _, S, Vt = np.linalg.svd(D, full_matrices=True)
-        if not S[14] > _RANK_TOL * S[0]:
-            raise TransitionFitError(
-                "degenerate landmarks for the projective model (4 of them coplanar, or fewer "
-                "than 5 in general position)"
-            )
-        h = Vt[15]
-    H = h.reshape(4, 4)
-    # Fix the scale: homogeneous coordinate 1 at the centroid (never 0 for a motion that
-    # keeps the landmarks finite and in front of the rig).
-    w = H[3, 3]
-    if not abs(w) > 1e-9:
-        raise TransitionFitError("projective fit sends the landmarks' centroid to infinity")
-    # Denormalise: N = diag(s, s, s, 1) [[I, -mu], [0, 1]], H <- N^-1 H_n N.
-    H = H * (1.0 / w)
-    H[:3, 3] *= 1.0 / s
-    H[3, :3] *= s
-    H[:, 3] -= H[:, :3] @ mu
-    H[:3] += mu[:, None] * H[3]
-    return H
-
-
-_FITTERS = {"paper": _fit_paper, "affine": _fit_affine, "projective": _fit_projective}
+def _checked(model: str, result: tuple) -> np.ndarray:
+    """The array of a kernel's ``(array, code)``; a failure code raises ``TransitionFitError``."""
+    out, code = result
+    if code != kernels.OK:
+        raise TransitionFitError(kernels.fit_error_message(code, model))
+    return out
 
 
 def _apply(model: str, matrix: np.ndarray, q: np.ndarray) -> np.ndarray:
     """Map points at k, (M, 3), to k+1 with a fitted matrix (eq. 24 for ``paper``)."""
-    if model == "projective":
-        h = q @ matrix[:, :3].T
-        h += matrix[:, 3]  # (M, 4)
-        w = h[:, 3:]
-        if not w.all():
-            raise TransitionFitError("a predicted point went to infinity (w = 0)")
-        out = h[:, :3]
-        out /= w
-    elif model == "paper":
-        out = _from_t(_t_coords("pts_k", q) @ matrix.T)
-    else:
-        out = _from_t(_t_coords("pts_k", q) @ matrix[:, :3].T + matrix[:, 3])
-    return out
+    return _checked(model, kernels.apply(kernels.MODEL_IDS[model], matrix, q))
 
 
 def _fit(ref_k, ref_k1, model: str) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    fitter = _FITTERS.get(model)
-    if fitter is None:
-        raise ValueError(f"unknown transition model {model!r}; expected one of {MODELS}")
-    q0 = np.asarray(ref_k, dtype=float)
-    q1 = np.asarray(ref_k1, dtype=float)
-    if not (q0.ndim == 2 and q0.shape[1] == 3 and q1.shape == q0.shape and np.isfinite(q0).all() and np.isfinite(q1).all()):
-        q0 = _as_xyd("ref_k", q0)  # raises the specific error
-        q1 = _as_xyd("ref_k1", q1)
+    mid = _model_id(model)
+    q0 = _as_xyd("ref_k", ref_k)
+    q1 = _as_xyd("ref_k1", ref_k1)
     if q0.shape != q1.shape:
         raise TransitionFitError(f"ref_k {q0.shape} and ref_k1 {q1.shape} differ in shape")
     if len(q0) < MIN_LANDMARKS[model]:
         raise TransitionFitError(
             f"the {model} model needs >= {MIN_LANDMARKS[model]} landmarks, got {len(q0)}"
         )
-    return fitter(q0, q1), q0, q1
-
-
-def fit_matrix(model: str, q0: np.ndarray, q1: np.ndarray) -> np.ndarray:
-    """The transition matrix of ``model`` fitted to rectified landmarks ``q0`` -> ``q1``, (L, 3)
-    float64 each, finite and at least :data:`MIN_LANDMARKS` of them: the per-tick form of
-    :func:`fit_transition` for callers that validate their own input. Raises
-    ``TransitionFitError`` on degenerate landmarks."""
-    return _FITTERS[model](q0, q1)
-
-
-def apply_matrix(model: str, matrix: np.ndarray, q: np.ndarray) -> np.ndarray:
-    """Points at k, (M, 3) float64, mapped to k+1 by a fitted ``matrix`` (unchecked form of
-    :meth:`Transition.apply`)."""
-    return _apply(model, matrix, q)
+    return _checked(model, kernels.fit(mid, q0, q1)), q0, q1
 
 
 @dataclass(frozen=True, eq=False)
@@ -262,6 +122,16 @@ class Transition:
     model: str
     matrix: np.ndarray
     residual_px: float
+
+    def __post_init__(self) -> None:
+        _model_id(self.model)
+        shape = {"paper": (3, 3), "affine": (3, 4), "projective": (4, 4)}[self.model]
+        m = np.ascontiguousarray(self.matrix, dtype=float)
+        if m.shape != shape or not np.isfinite(m).all():
+            raise TransitionFitError(f"a {self.model} transition needs a finite {shape} matrix, got {m.shape}")
+        if m is not self.matrix:
+            m.setflags(write=False)
+            object.__setattr__(self, "matrix", m)
 
     def apply(self, pts_k) -> np.ndarray:
         """Rectified ``(x, y, d)`` at k+1, (M, 3), of stationary points at k, (M, 3)."""
@@ -282,11 +152,8 @@ def fit_transition(ref_k, ref_k1, model: str = "projective") -> Transition:
     """
     matrix, q0, q1 = _fit(ref_k, ref_k1, model)
     matrix.setflags(write=False)
-    err = _apply(model, matrix, q0)
-    err -= q1
-    err *= err
-    residual = math.sqrt(err.sum(axis=1).mean())
-    return Transition(model, matrix, residual)
+    residual = _checked(model, kernels.fit_residual(kernels.MODEL_IDS[model], matrix, q0, q1))
+    return Transition(model, matrix, float(residual))
 
 
 def predict_stationary(ref_k, ref_k1, pts_k, model: str = "projective") -> np.ndarray:
@@ -382,14 +249,15 @@ def split_with(rectifier: StereoRectifier, transition: "Transition", x_o_k, x_o_
     xo_k = np.asarray(x_o_k, dtype=float)
     xo_k1 = np.asarray(x_o_k1, dtype=float)
     o_k = rectifier.rectify(xo_k[None, :2], xo_k[None, 2:])
-    return split_rectified(rectifier, transition.apply(o_k), o_k, xo_k, xo_k1, fit_residual_px)
+    return split_rectified(rectifier, transition.apply(o_k)[0], o_k[0], xo_k, xo_k1, fit_residual_px)
 
 
 def split_rectified(rectifier: StereoRectifier, o_k1_pred: np.ndarray, o_k: np.ndarray, x_o_k: np.ndarray,
                     x_o_k1: np.ndarray, fit_residual_px: float) -> VSTIFSplit:
-    """The VSTIF split from the rectified target at k, ``o_k`` (1, 3), and its stationary
-    prediction at k+1, ``o_k1_pred`` (1, 3): both back to the original images (eq. 25),
+    """The VSTIF split from the rectified target at k, ``o_k`` (3,), and its stationary
+    prediction at k+1, ``o_k1_pred`` (3,): both back to the original images (eq. 25),
     differenced with ``x_o_k`` and ``x_o_k1`` ((4,) float64 each, unchecked)."""
-    px = rectifier.pixels(np.concatenate((o_k1_pred, o_k)))
-    x_prime = px[0]
-    return VSTIFSplit(x_prime, x_prime - x_o_k, x_o_k1 - x_prime, fit_residual_px, x_prime - px[1])
+    H_left_inv, H_right_inv = rectifier.inverses
+    x_prime, dx_self, dx_target, dx_self_epipolar = kernels.vstif_split(H_left_inv, H_right_inv, o_k1_pred, o_k,
+                                                                        x_o_k, x_o_k1)
+    return VSTIFSplit(x_prime, dx_self, dx_target, fit_residual_px, dx_self_epipolar)

@@ -1,7 +1,7 @@
 """The per-tick fast paths against independent ground truth and their slow equivalents.
 
 Covers the unchecked rectification forms (``StereoRectifier.xyd`` / ``.pixels``), the
-eigendecomposition path of ``damped_pinv``, the float-based ``TargetMotionFilter``, the
+eigendecomposition path of ``damped_pinv``, the compiled ``TargetMotionFilter``, the
 controller's cached rectification in ``AVSController._split``, grey rendering, the moved
 target marker, the threaded render vision, the world's pose/target caches and
 ``avs_viz.small.median``.
