@@ -23,6 +23,7 @@ integer indices ``(u, v)`` has its centre at image coordinates ``(u, v)``. A tex
 from __future__ import annotations
 
 import functools
+import math
 import operator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -30,6 +31,7 @@ from typing import Sequence
 
 import cv2
 import numpy as np
+from numba import njit
 
 from .camera import PinholeCamera, inv_T
 from .errors import ConfigError
@@ -401,6 +403,89 @@ def _texture_to_plane(size_m_x: float, size_m_y: float, n_px_x: int, n_px_y: int
     return np.array([[sx, 0.0, sx * 0.5 - 0.5 * size_m_x], [0.0, sy, sy * 0.5 - 0.5 * size_m_y], [0.0, 0.0, 1.0]])
 
 
+@njit(cache=True, nogil=True)
+def _marker_geometry(R_cw, t_cw, frames, corners, size, K, W, H, sizes, near):
+    """For k cameras (``R_cw`` (k, 3, 3), ``t_cw`` (k, 3)) and M markers (``frames`` (M, 4, 3):
+    right, down and normal axes and centre; ``corners`` (M, 4, 3); ``size`` (M,) [m]): which
+    markers to draw (in front of the near plane, seen from the front, on the image), their
+    ROI boxes ``(x0, y0, x1, y1)`` [px] (k, M, 4), mip levels (k, M) into the decreasing
+    texture ``sizes``, texture-px-to-ROI-px homographies (k, M, 3, 3) and depths (sum of the
+    corners' z) (k, M).
+
+    Per marker, texture px (x, y, 1) -> marker plane (a, b, 1) [m] -> ROI px:
+    ``H = T_roi K [R r, R d, R c + t] A``, ``A = [[s/S, 0, s(1/S - 1)/2], [0, s/S, .], [0, 0, 1]]``
+    (``s`` the marker's size, ``S`` the texture level's). The level is the smallest texture
+    at least as large as the longest projected edge (minification in [1, 2), which bilinear
+    sampling handles), else the largest."""
+    k = R_cw.shape[0]
+    M = frames.shape[0]
+    keep = np.zeros((k, M), np.bool_)
+    box = np.zeros((k, M, 4), np.int64)
+    level = np.zeros((k, M), np.int64)
+    Hm = np.zeros((k, M, 3, 3))
+    depth = np.zeros((k, M))
+    fc = np.empty((4, 3))  # axes and centre in the camera frame
+    pc = np.empty((4, 3))  # corners in the camera frame [m]
+    uv = np.empty((4, 2))
+    G = np.empty((3, 3))
+    for c in range(k):
+        R = R_cw[c]
+        t = t_cw[c]
+        for j in range(M):
+            for r in range(4):
+                for i in range(3):
+                    fc[r, i] = R[i, 0] * frames[j, r, 0] + R[i, 1] * frames[j, r, 1] + R[i, 2] * frames[j, r, 2]
+                    pc[r, i] = (R[i, 0] * corners[j, r, 0] + R[i, 1] * corners[j, r, 1]
+                                + R[i, 2] * corners[j, r, 2]) + t[i]
+            centre = (fc[3, 0] + t[0], fc[3, 1] + t[1], fc[3, 2] + t[2])
+            zmin = min(pc[0, 2], pc[1, 2], pc[2, 2], pc[3, 2])
+            facing = fc[2, 0] * centre[0] + fc[2, 1] * centre[1] + fc[2, 2] * centre[2]
+            if not (zmin > near and facing < 0):
+                continue
+            for r in range(4):
+                uv[r, 0] = pc[r, 0] / pc[r, 2] * K[0, 0] + K[0, 2]
+                uv[r, 1] = pc[r, 1] / pc[r, 2] * K[1, 1] + K[1, 2]
+            x0 = min(max(math.floor(min(uv[0, 0], uv[1, 0], uv[2, 0], uv[3, 0])) - 1, 0), W)
+            y0 = min(max(math.floor(min(uv[0, 1], uv[1, 1], uv[2, 1], uv[3, 1])) - 1, 0), H)
+            x1 = min(max(math.ceil(max(uv[0, 0], uv[1, 0], uv[2, 0], uv[3, 0])) + 2, 0), W)
+            y1 = min(max(math.ceil(max(uv[0, 1], uv[1, 1], uv[2, 1], uv[3, 1])) + 2, 0), H)
+            if not (x1 > x0 and y1 > y0):
+                continue
+            keep[c, j] = True
+            box[c, j, 0], box[c, j, 1], box[c, j, 2], box[c, j, 3] = x0, y0, x1, y1
+            edge2 = 0.0
+            for r in range(4):
+                dx = uv[r, 0] - uv[(r + 1) % 4, 0]
+                dy = uv[r, 1] - uv[(r + 1) % 4, 1]
+                edge2 = max(edge2, dx * dx + dy * dy)
+            edge = math.sqrt(edge2)
+            li = 0
+            for s in range(sizes.shape[0]):
+                if sizes[s] >= edge:
+                    li = s
+            level[c, j] = li
+            S = sizes[li]
+            for i in range(3):
+                G[i, 0] = fc[0, i]
+                G[i, 1] = fc[1, i]
+                G[i, 2] = centre[i]
+            h = Hm[c, j]
+            for i in range(3):
+                for m in range(3):
+                    h[i, m] = K[i, 0] * G[0, m] + K[i, 1] * G[1, m] + K[i, 2] * G[2, m]
+            for m in range(3):  # T_roi: shift by the ROI origin
+                h[0, m] -= x0 * h[2, m]
+                h[1, m] -= y0 * h[2, m]
+            a = size[j] / S
+            b = 0.5 * size[j] * (1.0 / S - 1.0)
+            for i in range(3):  # right-multiply by A
+                h[i, 2] += b * (h[i, 0] + h[i, 1])
+                h[i, 0] *= a
+                h[i, 1] *= a
+            depth[c, j] = pc[0, 2] + pc[1, 2] + pc[2, 2] + pc[3, 2]
+    return keep, box, level, Hm, depth
+
+
 class SceneRenderer:
     """Renders the image of one pinhole camera (BGR uint8, or grey uint8 with ``gray=True``).
 
@@ -636,9 +721,12 @@ class SceneRenderer:
         else:  # only the rectangles, each warped through the homography shifted to its origin
             img = self._plain()
             HL = H0 @ L
-            for x0, y0, x1, y1 in rects:
-                shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
-                cv2.warpPerspective(self._bg_levels[level], shift @ HL, (x1 - x0, y1 - y0), img[y0:y1, x0:x1],
+            origins = np.array(rects, dtype=float)[:, :2]
+            shifted = np.repeat(HL[None], len(rects), axis=0)  # [[1, 0, -x0], [0, 1, -y0], [0, 0, 1]] @ HL
+            shifted[:, :2] -= origins[:, :, None] * HL[2]
+            tex = self._bg_levels[level]
+            for (x0, y0, x1, y1), Hs in zip(rects, shifted):
+                cv2.warpPerspective(tex, Hs, (x1 - x0, y1 - y0), img[y0:y1, x0:x1],
                                     flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=self.plain_color)
         if k > 1:
             img = cv2.resize(img, (W, H), interpolation=cv2.INTER_LINEAR)
@@ -714,44 +802,13 @@ class SceneRenderer:
         """For each of k cameras (``R_cw`` (k, 3, 3), ``t_cw`` (k, 3)), the warps that draw
         ``markers``, far to near: ``(texture level, H (3, 3), ROI size, ROI box)``.
 
-        One pass over all cameras: the geometry is a few dozen small numpy operations
-        whatever the number of cameras, and it holds the GIL, which the warps themselves
-        do not."""
+        One compiled pass over all cameras and markers (:func:`_marker_geometry`); only the
+        far-to-near order and the lists are built here."""
         W, H = self._size
-        K = self._K
         frames, corners, size, tex = self._stacked(markers)
-        Rt = R_cw.transpose(0, 2, 1)[:, None]  # (k, 1, 3, 3)
-        fc = frames @ Rt  # (k, M, 4, 3): axes and centre rotated into each camera frame
-        pc = corners @ Rt + t_cw[:, None, None]  # (k, M, 4, 3) [m], camera frames
-        centre_c = fc[:, :, 3] + t_cw[:, None]
-        z = pc[..., 2]
-        # in front (every corner beyond the near plane) and seen from the front side
-        visible = (z.min(axis=2) > _NEAR) & ((fc[:, :, 2] * centre_c).sum(axis=2) < 0)  # (k, M)
-        if not visible.any():
-            return [[] for _ in range(len(R_cw))]
-        zs = np.where(visible[..., None], z, 1.0)  # no division by the depth of a skipped marker
-        uv = pc[..., :2] / zs[..., None] * np.diag(K)[:2] + K[:2, 2]  # (k, M, 4, 2) [px]
-        box = np.concatenate([np.floor(uv.min(axis=2)) - 1, np.ceil(uv.max(axis=2)) + 2], axis=2)  # (k, M, 4)
-        box = np.clip(box, 0, (W, H, W, H)).astype(int)  # ROI x0, y0, x1, y1, clipped to the image
-        keep = visible & (box[..., 2] > box[..., 0]) & (box[..., 3] > box[..., 1])
-        # Mip level: the smallest texture at least as large as the longest projected edge
-        # (minification in [1, 2), which bilinear sampling handles), else the largest.
-        d = uv - uv[:, :, (1, 2, 3, 0)]
-        edge = np.sqrt((d * d).sum(axis=3).max(axis=2))  # (k, M) [px]
-        sizes = self.textures._sizes_f  # decreasing
-        li = np.maximum(np.searchsorted(-sizes, -edge, side="right") - 1, 0)
-        S = sizes[li]
-        # texture px (x, y, 1) -> marker plane (a, b, 1) [m] -> ROI px:
-        #   H = T_roi K [R r, R d, R c + t] A,  A = [[s/S, 0, s(1/S - 1)/2], [0, s/S, .], [0, 0, 1]]
-        G = np.empty(fc.shape[:2] + (3, 3))
-        G[..., :2] = fc[:, :, :2].transpose(0, 1, 3, 2)
-        G[..., 2] = centre_c
-        Hm = K @ G
-        Hm[..., :2, :] -= box[..., :2, None] * Hm[..., 2:3, :]  # T_roi: shift by the ROI origin
-        a, b = size / S, 0.5 * size * (1.0 / S - 1.0)
-        Hm[..., 2] += b[..., None] * (Hm[..., 0] + Hm[..., 1])  # right-multiply by A
-        Hm[..., :2] *= a[..., None, None]
-        depth = z.sum(axis=2)
+        keep, box, li, Hm, depth = _marker_geometry(np.ascontiguousarray(R_cw, dtype=float),
+                                                    np.ascontiguousarray(t_cw, dtype=float), frames, corners, size,
+                                                    self._K, W, H, self.textures._sizes_f, _NEAR)
         out = []
         for c in range(len(R_cw)):
             idx = np.flatnonzero(keep[c])

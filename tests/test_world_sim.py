@@ -39,7 +39,7 @@ def _imports(module: str) -> set[str]:
 def test_the_controller_side_never_imports_the_world():
     """Core modules import numpy/OpenCV and each other only: no world, camera, robot, render or viser."""
     truth = {"world", "camera", "robot", "render", "sim", "viz", "viser", "pinocchio"}
-    for module in ("control", "jacobian", "stereo", "vstif", "tracker"):
+    for module in ("control", "jacobian", "kernels", "stereo", "vstif", "tracker"):
         assert not (_imports(module) & truth), f"{module} imports {_imports(module) & truth}"
 
 
