@@ -133,7 +133,7 @@ def machine_info() -> dict:
         "opencv_threads": cv2.getNumThreads(),
         "platform": platform.platform(),
     }
-    for mod, name in (("pinocchio", "pinocchio"), ("viser", "viser")):
+    for mod, name in (("numba", "numba"), ("pinocchio", "pinocchio"), ("viser", "viser")):
         try:
             info[name] = __import__(mod).__version__
         except Exception:  # a missing optional package is reported, not fatal
@@ -629,6 +629,10 @@ def run_all(settings: Settings, parts=("stages", "viser", "rtf", "sweep", "scali
     report = {"machine": machine_info(), "load_before": load_now(), "settings": asdict(settings), "rows": []}
     rows: list[Row] = report["rows"]
     s = settings
+    from avs_viz.sim import warm_up
+
+    log("compiling or loading the compiled kernels ...")
+    report["warm_up_s"] = warm_up()
     if "stages" in parts:
         for vision in ("render", "geometric"):
             log(f"capturing {s.capture_ticks} ticks of a {vision}-vision run ...")
@@ -705,7 +709,8 @@ def markdown(report: dict) -> str:
     m, lb, la = report["machine"], report["load_before"], report["load_after"]
     lines = [
         f"Machine: {m['cpu']}, {m['cores']} cores ({m['cores_usable']} usable), Python {m['python']}, numpy {m['numpy']}, "
-        f"OpenCV {m['opencv']} ({m['opencv_threads']} threads), pinocchio {m['pinocchio']}, viser {m['viser']}.",
+        f"OpenCV {m['opencv']} ({m['opencv_threads']} threads), numba {m['numba']}, pinocchio {m['pinocchio']}, "
+        f"viser {m['viser']}.",
         f"Load average (1/5/15 min) {lb['loadavg_1_5_15']} before, {la['loadavg_1_5_15']} after; "
         f"CPU pressure before: {lb['cpu_pressure']}.",
         f"Mode: {'quick' if report['settings']['quick'] else 'full'}; bench wall time {report['bench_wall_s']:.0f} s. "
