@@ -7,12 +7,18 @@ numpy every one of the few hundred operations costs one to three microseconds of
 overhead, several times the arithmetic; here they run as compiled loops (numba, compiled
 on first use and cached beside this module), which also release the GIL.
 
+The linear algebra is the project's own, not LAPACK's (numba's ``np.linalg`` would need
+scipy, and LAPACK's 16x16 ``eigh`` costs 35 us on this project's machines against 18 us
+for what the projective fit needs here): a symmetric eigensolver (Householder + implicit
+QL), inverse iteration for one eigenvector, a one-sided Jacobi SVD.
+
 Conventions: inputs are C-contiguous float64 (bool, int64) arrays that the caller has
-validated; failures come back as integer codes (``OK`` = 0 and the ``*_`` constants
-below), never as exceptions, so that a caller can try a fit inside a loop. The Python
-wrappers in :mod:`avs_viz.vstif`, :mod:`avs_viz.stereo`, :mod:`avs_viz.jacobian` and
-:mod:`avs_viz.control` turn codes into exceptions with messages (:func:`fit_error_message`).
-Each kernel is also plain Python: ``kernel.py_func`` runs it uncompiled.
+validated, shapes included (numba does not check bounds); failures come back as integer
+codes (``OK`` = 0 and the constants below), never as exceptions, so that a caller can try
+a fit inside a loop. The Python wrappers in :mod:`avs_viz.vstif`, :mod:`avs_viz.stereo`,
+:mod:`avs_viz.jacobian` and :mod:`avs_viz.control` check the input and turn codes into
+exceptions with messages (:func:`fit_error_message`). Each kernel is also plain Python:
+``kernel.py_func`` runs it uncompiled.
 """
 
 from __future__ import annotations

@@ -37,7 +37,7 @@ from .camera import PinholeCamera
 from .config import MODELS, MODES, PATHS, RunConfig
 from .errors import ConfigError
 from .render import KIND_COLORS, SceneRenderer
-from .sim import Simulation
+from .sim import Simulation, warm_up
 
 #: Settings the GUI changes on the running simulation(s) (``Simulation.apply``).
 LIVE_KEYS = ("mode", "model", "speed_mm_s", "noise_px", "path", "gain", "rho")
@@ -888,6 +888,7 @@ def _filled(y: np.ndarray) -> np.ndarray:
 
 def serve(run: RunConfig, host: str = "127.0.0.1", port: int = 8080, light: bool = False, compare: bool = False) -> int:
     """Start the live demo, print its URL and block until Ctrl-C; returns the exit code (0)."""
+    warm_up()  # compiled kernels ready before the control thread's first tick (the CLI has done it)
     app = DemoApp(run, host=host, port=port, light=light, compare=compare)
     app.start()
     if threading.current_thread() is threading.main_thread():

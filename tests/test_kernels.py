@@ -238,3 +238,10 @@ def test_a_fortran_order_jacobian_estimate_is_taken_as_c_order():
     assert est.J.flags.c_contiguous and np.array_equal(est.J, J0)
     est.reset(J0)
     assert est.J.flags.c_contiguous
+
+
+def test_warm_up_runs_once_per_process():
+    from avs_viz.sim import warm_up
+
+    warm_up()
+    assert warm_up() == 0.0
