@@ -125,7 +125,7 @@ def _warm_up() -> None:
 
     # loading them from the cache takes under a second; longer means numba is compiling
     note = threading.Timer(3.0, lambda: print("app.py: compiling the controller's kernels (first run after an "
-                                              "install, about 30 s; cached for later runs) ...",
+                                              "install, about 35 s; cached for later runs) ...",
                                               file=sys.stderr, flush=True))
     note.start()
     try:

@@ -15,6 +15,10 @@ front of a large textured background plane. Each camera image is built from
 3. Gaussian sensor noise taken from a pre-computed noise bank at an offset drawn from the
    caller's ``numpy.random.Generator`` (deterministic for a seed, ~0.1 ms per image).
 
+The geometry of both (the plane's homography and mip level, each marker's box, level and
+homography) is computed for all cameras of a tick in two compiled passes (numba,
+:func:`_background_geometry` and :func:`_marker_geometry`); only the warps are per image.
+
 Pixel convention (the one of OpenCV and of :meth:`PinholeCamera.project`): the pixel with
 integer indices ``(u, v)`` has its centre at image coordinates ``(u, v)``. A texture of
 ``S x S`` pixels covers ``[-0.5, S - 0.5]^2`` and its centre is at ``((S-1)/2, (S-1)/2)``.
@@ -404,6 +408,87 @@ def _texture_to_plane(size_m_x: float, size_m_y: float, n_px_x: int, n_px_y: int
 
 
 @njit(cache=True, nogil=True)
+def _background_geometry(R_cw, t_cw, point, normal, right, down, half_w, half_h, DK, A, rhs, level_scale, near):
+    """The background plane as k cameras (``R_cw`` (k, 3, 3), ``t_cw`` (k, 3)) see it: whether
+    from its front side (k,), the mip level (k,), the level-texture-px-to-image-px homography
+    ``H0 L`` (k, 3, 3), whether part of the plane is behind the camera (k,), and the plane's
+    point and normal in each camera frame (k, 3) each.
+
+    ``H0 = D K [R r, R d, R p + t] A`` maps texture px (level 0) to image px (``D``: the 1/k
+    image of ``background_downscale``; ``A``: texture px to plane metres, :func:`_texture_to_plane`;
+    ``DK = D K``). The level comes from the local scale at the plane point on the optical
+    axis, ``x = H0^-1 rhs`` with ``rhs = D (c_x, c_y, 1)``: ``|det J| = |det H0| / w^3``
+    (image px^2 per texture px^2, ``w`` the third coordinate of ``H0 x`` for ``x`` scaled to
+    ``x_2 = 1``), and the floor of ``log2(1 / sqrt(|det J|))`` leaves a minification in
+    [1, 2), which bilinear sampling handles. ``L`` maps a level's px to level 0's (INTER_AREA
+    levels: ``x_0 = (x_l + 0.5) s - 0.5``, ``level_scale`` (levels, 2) the ``s`` per axis)."""
+    k = R_cw.shape[0]
+    n_levels = level_scale.shape[0]
+    seen = np.zeros(k, np.bool_)
+    level = np.zeros(k, np.int64)
+    HL = np.zeros((k, 3, 3))
+    behind = np.zeros(k, np.bool_)
+    p_c = np.zeros((k, 3))
+    n_c = np.zeros((k, 3))
+    G = np.empty((3, 3))
+    T = np.empty((3, 3))
+    H0 = np.empty((3, 3))
+    for c in range(k):
+        R = R_cw[c]
+        t = t_cw[c]
+        for i in range(3):
+            p_c[c, i] = (R[i, 0] * point[0] + R[i, 1] * point[1] + R[i, 2] * point[2]) + t[i]
+            n_c[c, i] = R[i, 0] * normal[0] + R[i, 1] * normal[1] + R[i, 2] * normal[2]
+        if not n_c[c, 0] * p_c[c, 0] + n_c[c, 1] * p_c[c, 1] + n_c[c, 2] * p_c[c, 2] < -1e-9:
+            continue  # camera behind (or in) the plane: nothing to see
+        seen[c] = True
+        for i in range(3):
+            G[i, 0] = R[i, 0] * right[0] + R[i, 1] * right[1] + R[i, 2] * right[2]
+            G[i, 1] = R[i, 0] * down[0] + R[i, 1] * down[1] + R[i, 2] * down[2]
+            G[i, 2] = p_c[c, i]
+        for i in range(3):
+            for j in range(3):
+                T[i, j] = DK[i, 0] * G[0, j] + DK[i, 1] * G[1, j] + DK[i, 2] * G[2, j]
+        for i in range(3):
+            for j in range(3):
+                H0[i, j] = T[i, 0] * A[0, j] + T[i, 1] * A[1, j] + T[i, 2] * A[2, j]
+        # x = H0^-1 rhs up to scale (the adjugate's), which the formula does not see
+        a00 = H0[1, 1] * H0[2, 2] - H0[1, 2] * H0[2, 1]
+        a01 = H0[0, 2] * H0[2, 1] - H0[0, 1] * H0[2, 2]
+        a02 = H0[0, 1] * H0[1, 2] - H0[0, 2] * H0[1, 1]
+        a10 = H0[1, 2] * H0[2, 0] - H0[1, 0] * H0[2, 2]
+        a11 = H0[0, 0] * H0[2, 2] - H0[0, 2] * H0[2, 0]
+        a12 = H0[0, 2] * H0[1, 0] - H0[0, 0] * H0[1, 2]
+        a20 = H0[1, 0] * H0[2, 1] - H0[1, 1] * H0[2, 0]
+        a21 = H0[0, 1] * H0[2, 0] - H0[0, 0] * H0[2, 1]
+        a22 = H0[0, 0] * H0[1, 1] - H0[0, 1] * H0[1, 0]
+        det = H0[0, 0] * a00 + H0[0, 1] * a10 + H0[0, 2] * a20
+        lv = 0
+        if det != 0.0:
+            x0 = a00 * rhs[0] + a01 * rhs[1] + a02 * rhs[2]
+            x1 = a10 * rhs[0] + a11 * rhs[1] + a12 * rhs[2]
+            x2 = a20 * rhs[0] + a21 * rhs[1] + a22 * rhs[2]
+            w = H0[2, 0] * (x0 / x2) + H0[2, 1] * (x1 / x2) + H0[2, 2]
+            area = abs(det) / abs(w) ** 3
+            if math.isfinite(area) and area > 0:
+                lv = int(math.floor(math.log2(max(1.0 / math.sqrt(area), 1.0))))
+                lv = min(max(lv, 0), n_levels - 1)
+        level[c] = lv
+        sx, sy = level_scale[lv, 0], level_scale[lv, 1]
+        for i in range(3):
+            HL[c, i, 0] = H0[i, 0] * sx
+            HL[c, i, 1] = H0[i, 1] * sy
+            HL[c, i, 2] = H0[i, 0] * (0.5 * (sx - 1.0)) + H0[i, 1] * (0.5 * (sy - 1.0)) + H0[i, 2]
+        for sa, sb in ((-1.0, -1.0), (1.0, -1.0), (1.0, 1.0), (-1.0, 1.0)):
+            z = t[2]
+            for i in range(3):
+                z += R[2, i] * (point[i] + sa * half_w * right[i] + sb * half_h * down[i])
+            if z <= near:
+                behind[c] = True
+    return seen, level, HL, behind, p_c, n_c
+
+
+@njit(cache=True, nogil=True)
 def _marker_geometry(R_cw, t_cw, frames, corners, size, K, W, H, sizes, near):
     """For k cameras (``R_cw`` (k, 3, 3), ``t_cw`` (k, 3)) and M markers (``frames`` (M, 4, 3):
     right, down and normal axes and centre; ``corners`` (M, 4, 3); ``size`` (M,) [m]): which
@@ -554,6 +639,7 @@ class SceneRenderer:
         self._noise_frames = int(noise_frames)
         self._noise: tuple[np.ndarray, np.ndarray] | None = None
         self._marker_cache: tuple = ((), None)
+        self._bg_consts: tuple | None = None  # (plane, its arrays, D K, A, rhs, level scales)
 
     # -- public -----------------------------------------------------------------------
 
@@ -590,9 +676,10 @@ class SceneRenderer:
         R_cw = np.stack([T[:3, :3] for T in T_cw])
         t_cw = np.stack([T[:3, 3] for T in T_cw])
         warps = self._marker_warps(R_cw, t_cw, markers) if len(markers) else [[] for _ in T_cw]
+        backgrounds = self._backgrounds(R_cw, t_cw)
         if self.image_noise_gray > 0:
             self._noise_bank()
-        return [(R_cw[i], t_cw[i], warps[i]) for i in range(len(T_cw))]
+        return [(R_cw[i], t_cw[i], warps[i], backgrounds[i]) for i in range(len(T_cw))]
 
     def draw(self, view: tuple, noise_offset: int | None = None, windows=None) -> np.ndarray:
         """The image of one of :meth:`views`, with the sensor noise at ``noise_offset``
@@ -606,11 +693,11 @@ class SceneRenderer:
         OpenCV inverts with a different rounding: rare pixels of steeply slanted views can
         differ by one grey level (none did in the simulated runs).
         """
-        R_cw, t_cw, warps = view
+        _, _, warps, background = view
         rects = None
         if windows is not None and self.background_downscale == 1:
             rects = _disjoint(windows, *self._size)
-        img = self._render_background(R_cw, t_cw, rects)
+        img = self._draw_background(background, rects)
         self._draw_warps(img, warps)
         if noise_offset is not None:
             self._add_noise_at(img, noise_offset, rects)
@@ -678,61 +765,55 @@ class SceneRenderer:
         return img
 
     def _render_background(self, R_cw: np.ndarray, t_cw: np.ndarray, rects: list | None = None) -> np.ndarray:
+        """The background of one camera (``R_cw`` (3, 3), ``t_cw`` (3,)), in ``rects`` only if given."""
+        return self._draw_background(self._backgrounds(np.asarray(R_cw)[None], np.asarray(t_cw)[None])[0], rects)
+
+    def _backgrounds(self, R_cw: np.ndarray, t_cw: np.ndarray) -> list[tuple | None]:
+        """Per camera, how the background plane is drawn, ``(level, H (3, 3), behind, n_c,
+        p_c)``, or None where it is not seen (see :func:`_background_geometry`)."""
         bp = self.background_plane
         if bp is None:
-            return self._plain()
-        p_c = R_cw @ bp.point + t_cw
-        n_c = R_cw @ bp.normal
-        if n_c @ p_c >= -1e-9:  # camera behind (or in) the plane: nothing to see
-            return self._plain()
-        return self._warp_background(R_cw, t_cw, p_c, n_c, rects)
+            return [None] * len(R_cw)
+        consts = self._bg_consts
+        if consts is None or consts[0] is not bp:
+            k = self.background_downscale
+            # image at 1/k resolution: x_k = (x + 0.5)/k - 0.5
+            D = np.array([[1.0 / k, 0.0, 0.5 / k - 0.5], [0.0, 1.0 / k, 0.5 / k - 0.5], [0.0, 0.0, 1.0]])
+            h0, w0 = self._bg_levels[0].shape[:2]
+            scale = np.array([[w0 / lv.shape[1], h0 / lv.shape[0]] for lv in self._bg_levels])
+            A = _texture_to_plane(bp.width, bp.height, w0, h0)
+            rhs = D @ np.array([self._K[0, 2], self._K[1, 2], 1.0])
+            arrays = tuple(np.ascontiguousarray(a, dtype=float) for a in (bp.point, bp.normal, bp.right_axis, bp.down_axis))
+            consts = self._bg_consts = (bp, arrays, np.ascontiguousarray(D @ self._K), A, rhs, scale)
+        _, (point, normal, right, down), DK, A, rhs, scale = consts
+        seen, level, HL, behind, p_c, n_c = _background_geometry(
+            np.ascontiguousarray(R_cw, dtype=float), np.ascontiguousarray(t_cw, dtype=float), point, normal, right, down,
+            0.5 * bp.width, 0.5 * bp.height, DK, A, rhs, scale, _NEAR)
+        return [(int(level[c]), HL[c], bool(behind[c]), n_c[c], p_c[c]) if seen[c] else None for c in range(len(R_cw))]
 
-    def _warp_background(self, R_cw: np.ndarray, t_cw: np.ndarray, p_c: np.ndarray, n_c: np.ndarray,
-                         rects: list | None = None) -> np.ndarray:
-        bp = self.background_plane
+    def _draw_background(self, background: tuple | None, rects: list | None = None) -> np.ndarray:
+        """The background image of one of :meth:`_backgrounds` (plain where not seen), in
+        ``rects`` only if given, each warped through the homography shifted to its origin."""
+        if background is None:
+            return self._plain()
+        level, HL, behind, n_c, p_c = background
         W, H = self._size
         k = self.background_downscale
-        # Image at 1/k resolution: x_k = (x + 0.5)/k - 0.5.
-        D = np.array([[1.0 / k, 0.0, 0.5 / k - 0.5], [0.0, 1.0 / k, 0.5 / k - 0.5], [0.0, 0.0, 1.0]])
-        h0, w0 = self._bg_levels[0].shape[:2]
-        # texture px -> plane (a, b) [m] -> camera -> image: H0 = D K [R r, R d, R p + t] A
-        H0 = D @ self._K @ np.column_stack([R_cw @ bp.right_axis, R_cw @ bp.down_axis, p_c]) @ _texture_to_plane(bp.width, bp.height, w0, h0)
-        # Mip level from the local scale at the plane point on the optical axis:
-        # |det J| = |det H0| / w^3 (image px^2 per texture px^2) at a texture point with w = 1.
-        level = 0
-        try:
-            x_tex = np.linalg.solve(H0, D @ np.array([self._K[0, 2], self._K[1, 2], 1.0]))
-            area = abs(np.linalg.det(H0)) / abs(H0[2] @ (x_tex / x_tex[2])) ** 3
-            if np.isfinite(area) and area > 0:
-                # floor: the residual minification stays in [1, 2), which bilinear handles
-                level = int(np.clip(np.floor(np.log2(max(1.0 / np.sqrt(area), 1.0))), 0, len(self._bg_levels) - 1))
-        except np.linalg.LinAlgError:
-            pass
-        hl, wl = self._bg_levels[level].shape[:2]
-        sx, sy = w0 / wl, h0 / hl
-        # INTER_AREA levels: x_0 = (x_l + 0.5) s - 0.5
-        L = np.array([[sx, 0.0, 0.5 * (sx - 1.0)], [0.0, sy, 0.5 * (sy - 1.0)], [0.0, 0.0, 1.0]])
-        size = (W // k, H // k)
+        tex = self._bg_levels[level]
         if rects is None:
-            img = cv2.warpPerspective(
-                self._bg_levels[level], H0 @ L, size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                borderValue=self.plain_color
-            )
-        else:  # only the rectangles, each warped through the homography shifted to its origin
+            img = cv2.warpPerspective(tex, HL, (W // k, H // k), flags=cv2.INTER_LINEAR,
+                                      borderMode=cv2.BORDER_CONSTANT, borderValue=self.plain_color)
+        else:
             img = self._plain()
-            HL = H0 @ L
             origins = np.array(rects, dtype=float)[:, :2]
             shifted = np.repeat(HL[None], len(rects), axis=0)  # [[1, 0, -x0], [0, 1, -y0], [0, 0, 1]] @ HL
             shifted[:, :2] -= origins[:, :, None] * HL[2]
-            tex = self._bg_levels[level]
             for (x0, y0, x1, y1), Hs in zip(rects, shifted):
                 cv2.warpPerspective(tex, Hs, (x1 - x0, y1 - y0), img[y0:y1, x0:x1],
                                     flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=self.plain_color)
         if k > 1:
             img = cv2.resize(img, (W, H), interpolation=cv2.INTER_LINEAR)
-        half_axes = np.stack([0.5 * bp.width * bp.right_axis, 0.5 * bp.height * bp.down_axis])  # (2, 3)
-        corners = bp.point + np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]) @ half_axes
-        if np.any(corners @ R_cw[2] + t_cw[2] <= _NEAR):
+        if behind:
             self._mask_behind(img, n_c, p_c)
         return img
 
