@@ -118,18 +118,18 @@ def _progress_bar(label: str):
     return show
 
 
-def _warm_up() -> None:
-    """Compile (first run after an install) or load the controller's kernels, telling the
-    user when that takes a while."""
+def _warm_up(vision: str) -> None:
+    """Compile (first run after an install) or load the compiled kernels, telling the user
+    when that takes a while."""
     from .sim import warm_up
 
     # loading them from the cache takes under a second; longer means numba is compiling
-    note = threading.Timer(3.0, lambda: print("app.py: compiling the controller's kernels (first run after an "
-                                              "install, about 35 s; cached for later runs) ...",
+    note = threading.Timer(3.0, lambda: print("app.py: compiling the numba kernels (first run after an "
+                                              "install, about 40 s; cached for later runs) ...",
                                               file=sys.stderr, flush=True))
     note.start()
     try:
-        seconds = warm_up()
+        seconds = warm_up(vision)
     finally:
         note.cancel()
     if seconds > 3.0:
@@ -165,7 +165,7 @@ def main(argv: list[str] | None = None) -> int:
                 return _fail(f"--jobs must be >= 0, got {args.jobs}")
             from .sweep import run_sweep
 
-            _warm_up()  # here, not in every worker at once
+            _warm_up(run.world.vision)  # here, not in every worker at once
             run_sweep(run, args.out, seeds=args.seeds, jobs=args.jobs or None, progress=_progress_bar("sweep"))
             return 0
         if args.headless:
@@ -173,7 +173,7 @@ def main(argv: list[str] | None = None) -> int:
                 return _fail(f"folder of --json does not exist: {args.json.parent}")
             from .sim import Simulation
 
-            _warm_up()
+            _warm_up(run.world.vision)
             sim = Simulation(run)
             result = sim.run(progress=_progress_bar("run") if sys.stderr.isatty() else None)
             print(format_summary(result))
@@ -182,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         from .viz import serve
 
-        _warm_up()
+        _warm_up(run.world.vision)
         return serve(run, host=args.host, port=args.port, light=args.light, compare=args.compare)
     except AVSError as e:
         return _fail(str(e))

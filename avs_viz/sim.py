@@ -534,21 +534,25 @@ class Simulation:
         )
 
 
-_warmed_up = False
+_warmed_up: set[str] = set()
 
 
-def warm_up() -> float:
-    """Make the controller's compiled kernels (:mod:`avs_viz.kernels`) ready: numba compiles
-    them on first use (about 30 s on a 2-core machine, once per install: the result is
-    cached beside the package) and loads them from that cache later (about 0.5 s). This
-    runs a short geometric-vision simulation, once per process, so that the first real run
-    or the demo's first tick does not pay for it. Returns the seconds it took (0 once done)."""
-    global _warmed_up
-    if _warmed_up:
+def warm_up(vision: str = "geometric") -> float:
+    """Make the compiled kernels ready: numba compiles them on first use (the controller's
+    about 35 s on a 2-core machine, the renderer's about 6 s; once per install, the result
+    is cached beside the package) and loads them from that cache later (about 0.5 s).
+    This runs a short geometric-vision simulation, and with ``vision="render"`` also sets
+    up a rendered one, once per process each, so that the first real run or the demo's
+    first tick does not pay for it. Returns the seconds it took (0 once done)."""
+    todo = [v for v in ("geometric", "render") if (v == "geometric" or vision == "render") and v not in _warmed_up]
+    if not todo:
         return 0.0
-    _warmed_up = True
+    _warmed_up.update(todo)
     t0 = time.perf_counter()
-    Simulation(RunConfig(duration=0.1, settle_s=0.0, seed=0).with_(vision="geometric")).run()
+    for v in todo:
+        sim = Simulation(RunConfig(duration=0.1, settle_s=0.0, seed=0).with_(vision=v))  # renders its first frames
+        if v == "geometric":
+            sim.run()
     return time.perf_counter() - t0
 
 

@@ -632,7 +632,7 @@ def run_all(settings: Settings, parts=("stages", "viser", "rtf", "sweep", "scali
     from avs_viz.sim import warm_up
 
     log("compiling or loading the compiled kernels ...")
-    report["warm_up_s"] = warm_up()
+    report["warm_up_s"] = warm_up("render")
     if "stages" in parts:
         for vision in ("render", "geometric"):
             log(f"capturing {s.capture_ticks} ticks of a {vision}-vision run ...")
