@@ -124,8 +124,8 @@ def _warm_up(vision: str) -> None:
     from .sim import warm_up
 
     # loading them from the cache takes under a second; longer means numba is compiling
-    note = threading.Timer(3.0, lambda: print("app.py: compiling the numba kernels (first run after an "
-                                              "install, about 40 s; cached for later runs) ...",
+    note = threading.Timer(3.0, lambda: print("app.py: preparing the numba kernels (compiled on the first run "
+                                              "after an install or update, about 40 s; cached for later runs) ...",
                                               file=sys.stderr, flush=True))
     note.start()
     try:
@@ -182,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         from .viz import serve
 
-        _warm_up(run.world.vision)
+        _warm_up("render")  # the demo renders its camera views in either vision
         return serve(run, host=args.host, port=args.port, light=args.light, compare=args.compare)
     except AVSError as e:
         return _fail(str(e))

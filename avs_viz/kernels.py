@@ -28,7 +28,9 @@ import math
 import numpy as np
 from numba import njit
 
-_jit = njit(cache=True, nogil=True)
+# error_model="numpy": a division by zero gives inf or NaN, as in numpy (the callers check
+# finiteness), instead of raising ZeroDivisionError from inside a kernel
+_jit = njit(cache=True, nogil=True, error_model="numpy")
 
 PAPER, AFFINE, PROJECTIVE = 0, 1, 2
 MODEL_IDS = {"paper": PAPER, "affine": AFFINE, "projective": PROJECTIVE}

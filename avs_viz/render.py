@@ -407,7 +407,7 @@ def _texture_to_plane(size_m_x: float, size_m_y: float, n_px_x: int, n_px_y: int
     return np.array([[sx, 0.0, sx * 0.5 - 0.5 * size_m_x], [0.0, sy, sy * 0.5 - 0.5 * size_m_y], [0.0, 0.0, 1.0]])
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")  # x / 0 is inf or NaN, as in numpy
 def _background_geometry(R_cw, t_cw, point, normal, right, down, half_w, half_h, DK, A, rhs, level_scale, near):
     """The background plane as k cameras (``R_cw`` (k, 3, 3), ``t_cw`` (k, 3)) see it: whether
     from its front side (k,), the mip level (k,), the level-texture-px-to-image-px homography
@@ -488,7 +488,7 @@ def _background_geometry(R_cw, t_cw, point, normal, right, down, half_w, half_h,
     return seen, level, HL, behind, p_c, n_c
 
 
-@njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True, error_model="numpy")  # x / 0 is inf or NaN, as in numpy
 def _marker_geometry(R_cw, t_cw, frames, corners, size, K, W, H, sizes, near):
     """For k cameras (``R_cw`` (k, 3, 3), ``t_cw`` (k, 3)) and M markers (``frames`` (M, 4, 3):
     right, down and normal axes and centre; ``corners`` (M, 4, 3); ``size`` (M,) [m]): which
@@ -691,11 +691,16 @@ class SceneRenderer:
         the image is the whole image's: the noise bank is indexed by absolute pixel, and each
         window's background is warped through the homography shifted to its origin, which
         OpenCV inverts with a different rounding: rare pixels of steeply slanted views can
-        differ by one grey level (none did in the simulated runs).
+        differ by one grey level (none did in the simulated runs). With the background plane
+        partly behind the camera the whole background is drawn: near its horizon the shifted
+        homographies are ill-conditioned, and a window could differ by tens of grey levels.
         """
         _, _, warps, background = view
         rects = None
-        if windows is not None and self.background_downscale == 1:
+        # Windows only where the shifted homographies are well-conditioned: not at full
+        # downscale, and not with the plane partly behind the camera (its horizon crosses
+        # the image, where windowed and whole warps can differ by many grey levels).
+        if windows is not None and self.background_downscale == 1 and not (background is not None and background[2]):
             rects = _disjoint(windows, *self._size)
         img = self._draw_background(background, rects)
         self._draw_warps(img, warps)

@@ -535,6 +535,7 @@ class Simulation:
 
 
 _warmed_up: set[str] = set()
+_warming = False
 
 
 def warm_up(vision: str = "geometric") -> float:
@@ -544,15 +545,20 @@ def warm_up(vision: str = "geometric") -> float:
     This runs a short geometric-vision simulation, and with ``vision="render"`` also sets
     up a rendered one, once per process each, so that the first real run or the demo's
     first tick does not pay for it. Returns the seconds it took (0 once done)."""
+    global _warming
     todo = [v for v in ("geometric", "render") if (v == "geometric" or vision == "render") and v not in _warmed_up]
-    if not todo:
+    if not todo or _warming:  # done, or this is the warm-up's own run
         return 0.0
-    _warmed_up.update(todo)
     t0 = time.perf_counter()
-    for v in todo:
-        sim = Simulation(RunConfig(duration=0.1, settle_s=0.0, seed=0).with_(vision=v))  # renders its first frames
-        if v == "geometric":
-            sim.run()
+    _warming = True
+    try:
+        for v in todo:
+            sim = Simulation(RunConfig(duration=0.1, settle_s=0.0, seed=0).with_(vision=v))  # renders its first frames
+            if v == "geometric":
+                sim.run()
+            _warmed_up.add(v)
+    finally:
+        _warming = False
     return time.perf_counter() - t0
 
 

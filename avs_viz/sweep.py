@@ -80,7 +80,9 @@ def run_sweep(base: RunConfig, out: Path, seeds: int = 3, jobs: int | None = Non
     workers = jobs or os.cpu_count() or 1
     from .sim import warm_up
 
-    warm_up(base.world.vision)  # compile or load the kernels here, before the workers load them from the cache
+    # compile or load the kernels once, before the workers start: forked ones inherit them,
+    # spawned ones load them from the cache numba has written by then
+    warm_up(base.world.vision)
     t0 = time.perf_counter()
     results: list[tuple[str, dict]] = []
     if workers == 1:

@@ -888,7 +888,7 @@ def _filled(y: np.ndarray) -> np.ndarray:
 
 def serve(run: RunConfig, host: str = "127.0.0.1", port: int = 8080, light: bool = False, compare: bool = False) -> int:
     """Start the live demo, print its URL and block until Ctrl-C; returns the exit code (0)."""
-    warm_up(run.world.vision)  # compiled kernels ready before the control thread's first tick (the CLI has done it)
+    warm_up("render")  # kernels ready before the first tick (the demo renders its views in either vision)
     app = DemoApp(run, host=host, port=port, light=light, compare=compare)
     app.start()
     if threading.current_thread() is threading.main_thread():

@@ -587,6 +587,51 @@ def test_drawing_only_windows_gives_the_whole_image_inside_them(world):
         assert (part[outside] != whole[outside]).mean() > 0.5  # the background is left out there
 
 
+def floor_view_renderer(**kw):
+    """A camera 1.5 m above a floor (z = 0, 20 x 20 m, from x = -5 to 15 m), looking
+    horizontally along +x: its optical axis is parallel to the plane, and the plane reaches
+    behind the camera."""
+    from avs_viz.render import BackgroundPlane
+
+    cam = PinholeCamera()
+    floor = BackgroundPlane(np.array([5.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]), 20.0, 20.0)
+    T = np.eye(4)
+    T[:3, :3] = np.column_stack([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])  # camera x, y, z in the world
+    T[:3, 3] = [0.0, 0.0, 1.5]
+    return cam, SceneRenderer(cam, floor, seed=0, image_noise_gray=0.0, gray=True, **kw), T
+
+
+def test_a_view_along_the_plane_renders_the_floor_below_the_horizon():
+    """The optical axis parallel to the plane (a zero in the mip level's formula) renders:
+    nothing above the horizon row, nothing up to where the floor's far edge (15 m) appears,
+    the floor below that."""
+    cam, r, T = floor_view_renderer()
+    img = r.render(T)
+    cy = cam.K[1, 2]
+    far_edge = cy + cam.K[1, 1] * 1.5 / 15.0  # image row of the floor's far edge
+    plain = r.plain_color[0]
+    assert (img[: int(cy) - 1] == plain).all()
+    assert (img[int(cy) + 2 : int(far_edge) - 1] == plain).all()
+    assert (img[int(far_edge) + 2 :] != plain).mean() > 0.9
+
+
+def test_windows_with_the_plane_behind_the_camera_are_the_whole_image():
+    """With part of the plane behind the camera the horizon crosses the image, where the
+    windows' shifted homographies are ill-conditioned: the whole background is drawn, so
+    every window is the whole image's exactly."""
+    cam, r, T = floor_view_renderer()
+    rot = cv2.Rodrigues(np.array([0.35, 0.2, 0.1]))[0]
+    for R in (np.eye(3), rot):
+        Tv = T.copy()
+        Tv[:3, :3] = T[:3, :3] @ R  # steeper views too
+        view = r.views([Tv])[0]
+        assert view[3] is not None and view[3][2]  # seen, and partly behind the camera
+        whole = r.draw(view)
+        tiles = [(x, y, x + 40, y + 40) for x in range(0, 640, 50) for y in range(0, 480, 50)]
+        part = r.draw(view, None, tiles)
+        np.testing.assert_array_equal(part, whole)
+
+
 def test_tracker_reads_only_its_windows():
     """``TemplateTracker.windows`` names every pixel ``track`` reads: tracking in an image
     that is garbage outside them gives the same result as in the real image."""

@@ -245,3 +245,16 @@ def test_warm_up_runs_once_per_process():
 
     warm_up()
     assert warm_up() == 0.0
+
+
+def test_a_point_on_the_line_at_infinity_is_not_finite_not_an_exception():
+    """A division by zero inside a kernel gives inf or NaN as numpy would (the callers check
+    finiteness): a landmark that a rectifying homography sends to infinity is unusable,
+    the others are rectified exactly."""
+    H = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [1.0, 0.0, -5.0]])  # w = x - 5
+    lm_left = np.array([[5.0, 1.0], [7.0, 2.0]])
+    lm_right = np.array([[3.0, 1.0], [6.0, 2.0]])
+    q, ok = kernels.rectify_observation(H, np.eye(3), lm_left, lm_right, np.ones(2, bool), np.array([8.0, 1.0]),
+                                        np.array([6.0, 1.0]))
+    assert not np.isfinite(q[0]).all() and not ok[0]
+    assert ok[1] and np.allclose(q[1], [7.0 / 2.0, (2.0 / 2.0 + 2.0) / 2, 7.0 / 2.0 - 6.0])
