@@ -514,7 +514,10 @@ def rectify_observation(H_left, H_right, lm_left, lm_right, lm_ok, target_left, 
 # --------------------------------------------------------------------------- transition fits
 @_jit
 def _t_coords(q):
-    """:math:`t = (x, y, 1) / d` (eq. 14-15), (N, 3), and whether every ``d`` was nonzero."""
+    """:math:`t = (x, y, 1) / d` (eq. 14-15), (N, 3), and whether every ``d`` was nonzero.
+
+    The map ``(a, b, c) -> (a / c, b / c, 1 / c)`` is its own inverse, so the same function
+    takes ``t`` back to ``(x, y, d) = (t0/t2, t1/t2, 1/t2)`` (eq. 24)."""
     t = np.empty_like(q)
     for i in range(q.shape[0]):
         d = q[i, 2]
@@ -525,21 +528,6 @@ def _t_coords(q):
         t[i, 1] = q[i, 1] * inv
         t[i, 2] = inv
     return t, True
-
-
-@_jit
-def _from_t(t):
-    """``(x, y, d) = (t0/t2, t1/t2, 1/t2)`` (eq. 24), (N, 3), and whether every ``t2`` was nonzero."""
-    q = np.empty_like(t)
-    for i in range(t.shape[0]):
-        w = t[i, 2]
-        if w == 0.0:
-            return q, False
-        inv = 1.0 / w
-        q[i, 0] = t[i, 0] * inv
-        q[i, 1] = t[i, 1] * inv
-        q[i, 2] = inv
-    return q, True
 
 
 @_jit
@@ -759,7 +747,7 @@ def apply(model, matrix, q):
             if model == AFFINE:
                 v += matrix[r, 3]
             t1[i, r] = v
-    out, ok = _from_t(t1)
+    out, ok = _t_coords(t1)  # back to (x, y, d)
     return out, OK if ok else T2_ZERO
 
 
