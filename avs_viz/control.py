@@ -443,12 +443,11 @@ class AVSController:
         q_prev, ok_prev = self._rectified(prev)
         q_obs, ok_obs = self._rectified(obs)
         status = self.status
-        try:
-            code, used, n, n_kept, target_pred, inliers, drifter, resid = kernels.qualified_split(
-                q_prev, ok_prev, q_obs, ok_obs, self.rejected, kernels.MODEL_IDS[c.model], c.landmark_gate_px,
-                self._resid_avg, self.DRIFT_ALPHA, self.DRIFT_FLOOR_PX, self.DRIFT_RATIO)
-        except np.linalg.LinAlgError:  # an SVD or eigh that did not converge
-            return None
+        # failures (a degenerate fit, an eigensolver or SVD that did not converge) come back
+        # as the result code
+        code, used, n, n_kept, target_pred, inliers, drifter, resid = kernels.qualified_split(
+            q_prev, ok_prev, q_obs, ok_obs, self.rejected, kernels.MODEL_IDS[c.model], c.landmark_gate_px,
+            self._resid_avg, self.DRIFT_ALPHA, self.DRIFT_FLOOR_PX, self.DRIFT_RATIO)
         self._fallback = used != kernels.MODEL_IDS[c.model]
         if code == kernels.SPLIT_TOO_FEW:
             status.landmarks_used = n

@@ -277,37 +277,39 @@ def _tridiagonal_ql(d, e, V, vectors):
 
 
 @_jit
+def _symmetric_eigen(A, vectors):
+    """``(w, V, converged)`` of :func:`eigh_sym`; ``V`` is meaningless unless ``vectors``."""
+    n = A.shape[0]
+    c = _pow2_scale(A)
+    V = A * c
+    d = np.empty(n)
+    e = np.empty(n)
+    _tridiagonalise(V, d, e)
+    if vectors:
+        _accumulate(V, d)
+    else:
+        for j in range(n):
+            d[j] = V[j, j]
+    ok = _tridiagonal_ql(d, e, V, vectors)
+    return d / c, V, ok
+
+
+@_jit
 def eigh_sym(A):
     """Eigenvalues (ascending) and orthonormal eigenvectors (columns) of a real symmetric
     matrix, ``(w, V, converged)``, by Householder tridiagonalisation and the implicit QL
     method (``tred2`` and ``tql2`` of EISPACK, as in JAMA), to LAPACK's accuracy:
     ``|A V - V diag(w)| ~ eps |A|``. Not converged (a non-finite matrix): the caller
     uses another method."""
-    n = A.shape[0]
-    c = _pow2_scale(A)
-    V = A * c
-    d = np.empty(n)
-    e = np.empty(n)
-    _tridiagonalise(V, d, e)
-    _accumulate(V, d)
-    ok = _tridiagonal_ql(d, e, V, True)
-    return d / c, V, ok
+    return _symmetric_eigen(A, True)
 
 
 @_jit
 def eigvalsh_sym(A):
     """Eigenvalues (ascending) of a real symmetric matrix, ``(w, converged)``: the
     tridiagonalisation and QL iterations of :func:`eigh_sym` without the eigenvectors."""
-    n = A.shape[0]
-    c = _pow2_scale(A)
-    V = A * c
-    d = np.empty(n)
-    e = np.empty(n)
-    _tridiagonalise(V, d, e)
-    for j in range(n):
-        d[j] = V[j, j]
-    ok = _tridiagonal_ql(d, e, V, False)
-    return d / c, ok
+    w, _, ok = _symmetric_eigen(A, False)
+    return w, ok
 
 
 @_jit
