@@ -876,7 +876,11 @@ def demo_rows(seconds: float) -> list[Row]:
             note=f"loop rate {st.get('rate_hz', float('nan')):.1f} Hz; {st.get('ticks', 0)} ticks in {seconds:g} s",
         )
     ]
-    for key, label in (("mean_sim_ms", "  simulations"), ("mean_scene_ms", "  scene update")):
+    for key, label in (
+        ("mean_sim_ms", "  simulations"),
+        ("mean_scene_ms", "  scene state handed to the scene thread"),
+        ("scene_draw_ms", "  for comparison: the scene drawn on its thread (last tick, not in the sum)"),
+    ):
         if key in st:
             rows.append(Row(f"demo/{key}", label, st[key], st[key], st[key], int(st.get("ticks", 0)), 1.0, "ms"))
     return rows

@@ -4,8 +4,10 @@
 thread, request queue, status); it composes the 3-D scene (:mod:`.scene`), the GUI
 (:mod:`.panels`) and the camera images with their overlays (:mod:`.overlays`). viser is
 imported in ``viz/`` alone. The scene is built once; per tick only node poses change, in
-one ``server.atomic()`` batch. Images are drawn at 10 Hz on a worker thread from a copy
-taken between ticks, so the control thread does not wait for them; plots refresh at 4 Hz.
+one ``server.atomic()`` batch, drawn on a scene thread from a copy of the state taken
+between ticks (the newest copy wins; paused, the control thread draws it itself). Images
+are drawn at 10 Hz on a worker thread the same way, so the control thread waits for
+neither; plots refresh at 4 Hz.
 Every browser tab sees the same (server-scoped) scene and GUI; opening or closing tabs
 never affects the loop.
 """
@@ -26,9 +28,69 @@ from ..config import RunConfig
 from .loop import IMAGE_HZ, ControlLoop  # noqa: F401  (IMAGE_HZ: read by bench/run.py)
 from .overlays import CameraImages
 from .panels import Panels, filled  # noqa: F401  (filled: tests)
-from .scene import Scene, wxyz_of  # noqa: F401  (wxyz_of: tests)
+from .scene import Scene, SceneFrame, wxyz_of  # noqa: F401  (wxyz_of: tests)
 
 SLOW_EVERY = 3  # while running, the compared arm and the trail move every 3rd tick (10 Hz)
+
+
+class LatestWorker:
+    """One thread that calls ``fn(item)`` on the newest item posted: a post while it works
+    replaces the waiting item (the scene shows the latest state; a stale one is dropped).
+
+    An exception in ``fn`` is raised on the posting thread at the next :meth:`post` or
+    :meth:`wait_idle` (never swallowed); the worker goes on with later items.
+    """
+
+    def __init__(self, fn, name: str):
+        self._fn = fn
+        self._cond = threading.Condition()
+        self._item: Any = None
+        self._has_item = self._busy = self._closed = False
+        self._error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name=name, daemon=True)
+        self._thread.start()
+
+    def _raise(self) -> None:
+        if self._error is not None:
+            e, self._error = self._error, None
+            raise e
+
+    def post(self, item) -> None:
+        with self._cond:
+            self._raise()
+            self._item, self._has_item = item, True
+            self._cond.notify_all()
+
+    def wait_idle(self) -> None:
+        """Wait until every posted item is drawn (or dropped for a newer one)."""
+        with self._cond:
+            while (self._has_item or self._busy) and not self._closed:
+                self._cond.wait()
+            self._raise()
+
+    def close(self) -> None:
+        with self._cond:
+            self._closed = True
+            self._cond.notify_all()
+        self._thread.join()
+
+    def _run(self) -> None:
+        while True:
+            with self._cond:
+                while not self._has_item and not self._closed:
+                    self._cond.wait()
+                if self._closed:
+                    return
+                item, self._item, self._has_item, self._busy = self._item, None, False, True
+            try:
+                self._fn(item)
+            except BaseException as e:  # handed to the posting thread
+                with self._cond:
+                    self._error = e
+            finally:
+                with self._cond:
+                    self._busy = False
+                    self._cond.notify_all()
 
 
 class DemoApp(ControlLoop):
@@ -65,6 +127,7 @@ class DemoApp(ControlLoop):
         self._image_pool: ThreadPoolExecutor | None = None
         self._image_job: Future | None = None
         self._image_ms = 0.0
+        self._scene_worker: LatestWorker | None = None
 
     @property
     def gui_handles(self) -> dict[str, Any]:
@@ -94,8 +157,12 @@ class DemoApp(ControlLoop):
             self.server = None
             raise
         self._image_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="avs-viz-images")
+        self._scene_worker = LatestWorker(self._draw_scene, name="avs-viz-scene")
 
     def _view_close(self) -> None:
+        if self._scene_worker is not None:
+            self._scene_worker.close()
+            self._scene_worker = None
         if self._image_pool is not None:
             self._image_pool.shutdown(wait=True)
             self._image_pool = None
@@ -111,17 +178,30 @@ class DemoApp(ControlLoop):
         # main arm and the target every tick); paused (a step, the pause itself) everything
         n = self.ticks_total
         every = not self._running
+        self.scene.show(self.sim2 is not None, self.rays)
+        frame = self.scene.frame(
+            self.sim,
+            self.sim2,
+            self.trail,
+            self.rays,
+            lost=rec is not None and not rec.target_ok,
+            draw_trail=every or n % SLOW_EVERY == 1,
+            draw_ghost=every or n % SLOW_EVERY == 0,
+        )
+        if self._running and self._scene_worker is not None:
+            self._scene_worker.post(frame)  # drawn on the scene thread while the next tick runs
+        else:  # paused, a step, a rebuild: shown before the loop goes on
+            if self._scene_worker is not None:
+                self._scene_worker.wait_idle()
+            self._draw_scene(frame)
+
+    def _draw_scene(self, frame: SceneFrame) -> None:
+        t0 = time.perf_counter()
         with self.server.atomic():
-            self.scene.show(self.sim2 is not None, self.rays)
-            self.scene.update(
-                self.sim,
-                self.sim2,
-                self.trail,
-                self.rays,
-                lost=rec is not None and not rec.target_ok,
-                draw_trail=every or n % SLOW_EVERY == 1,
-                draw_ghost=every or n % SLOW_EVERY == 0,
-            )
+            self.scene.draw(frame)
+        ms = 1e3 * (time.perf_counter() - t0)
+        with self._lock:
+            self._stats["scene_draw_ms"] = ms
 
     def _view_images(self) -> None:
         job = self._image_job
@@ -159,8 +239,12 @@ class DemoApp(ControlLoop):
     def _view_clients(self) -> int:
         return len(self.server.get_clients()) if self.server is not None else 0
 
-    # the bench (bench/run.py) drives these itself
-    _update_scene = _view_tick
+    # the bench (bench/run.py) drives these itself, on its own thread
+    def _update_scene(self) -> None:
+        rec = self.last_rec
+        self._draw_scene(
+            self.scene.frame(self.sim, self.sim2, self.trail, self.rays, rec is not None and not rec.target_ok, True)
+        )
 
     @property
     def _ticks_total(self) -> int:

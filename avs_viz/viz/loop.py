@@ -273,9 +273,10 @@ class ControlLoop:
     def stats(self) -> dict[str, Any]:
         """Loop statistics: ``ticks`` (simulation ticks since start), ``rate_hz`` (over the
         last ~2 s), the control thread's work per tick ``mean_tick_ms`` and its parts
-        ``mean_sim_ms`` (the simulations), ``mean_scene_ms`` (scene update) and
-        ``mean_image_ms`` (handing the images over); ``image_draw_ms`` (drawing them, off
-        the control thread), ``running``, ``fault`` (message or None), ``clients``."""
+        ``mean_sim_ms`` (the simulations), ``mean_scene_ms`` (the scene's state copied, or
+        drawn when paused) and ``mean_image_ms`` (handing the images over); ``scene_draw_ms``
+        and ``image_draw_ms`` (the last drawing of each, off the control thread while
+        running), ``running``, ``fault`` (message or None), ``clients``."""
         with self._lock:
             s = dict(self._stats)
         if time.perf_counter() - s.pop("last_tick", 0.0) > 0.5:
@@ -608,7 +609,12 @@ class ControlLoop:
             f"{rc.controller.mode} AVS · {rc.controller.model} model · {rc.world.vision} vision"
             + (f" · compared with **{self.sim2.run_config.controller.mode}**" if self.sim2 is not None else ""),
             f"loop {st['rate_hz']:.1f} Hz · {st['mean_tick_ms']:.1f} ms/tick (sim {st['mean_sim_ms']:.1f}, "
-            f"scene {st['mean_scene_ms']:.1f}, images {st['mean_image_ms']:.1f}) · t = {self.sim.world.t:.1f} s",
+            f"scene {st['mean_scene_ms']:.1f}, images {st['mean_image_ms']:.1f}) · t = {self.sim.world.t:.1f} s"
+            + (
+                f" · drawn on their threads: scene {st['scene_draw_ms']:.1f}, images {st['image_draw_ms']:.1f} ms"
+                if "scene_draw_ms" in st and "image_draw_ms" in st
+                else ""
+            ),
         ]
         if rec is not None:
             err = f"error {rec.error_px:.1f} px"

@@ -9,8 +9,10 @@ target in 3-D is labelled so).
 
 from __future__ import annotations
 
+import copy
 import functools
 import warnings
+from dataclasses import dataclass
 
 import cv2
 import numpy as np
@@ -194,6 +196,18 @@ def fade_colors(n: int) -> np.ndarray:
     return np.repeat(c[:, None], 2, axis=1).astype(np.uint8)
 
 
+@dataclass(frozen=True)
+class SceneFrame:
+    """One state of the scene's moving nodes: the arms' joints, the target, its trail, the rays."""
+
+    q: np.ndarray  # (n,) [rad] the main arm
+    q2: np.ndarray | None  # (n,) [rad] the compared arm; None: leave it where it is
+    target: np.ndarray  # (3,) [m]
+    trail: np.ndarray | None  # (k, 3) [m] the target's recent positions; None: leave the trail
+    cams: np.ndarray | None  # (2, 3) [m] the cameras' centres for the rays; None: no rays
+    lost: bool  # the target is not tracked (red rays)
+
+
 class Scene:
     """The 3-D scene of one world (the main simulation's), and the compared arm.
 
@@ -221,6 +235,10 @@ class Scene:
         )
         s.initial_camera.position = (0.55, -2.95, 1.75)
         s.initial_camera.look_at = (0.95, 0.0, 0.6)
+        # the scene's own forward kinematics: pinocchio's Data is not shared with the world, so
+        # the scene may be drawn on another thread while the simulation ticks
+        self._fk_arm = copy.copy(w.arm)
+        self._fk_arm.data = w.arm.model.createData()
         self.arm = ArmNodes(s, "/arm", w.arm, collision=light, shadows=shadows)
         self.ghost = ArmNodes(s, "/ghost", w.arm, collision=light, color=GHOST_RGB, opacity=0.35, shadows=False)
         self.ghost.visible = False
@@ -278,33 +296,52 @@ class Scene:
         self._trail_drawn = 2  # points the trail's colours are for
         self.rays = s.scene.add_line_segments("/rays", np.zeros((2, 2, 3)), _RAY_RGB, thickness=0.003, visible=False)
 
-    def update(self, sim, sim2, trail, rays: bool, lost: bool, draw_trail: bool, draw_ghost: bool = True) -> None:
-        """Move the nodes to the simulations' state (call inside ``server.atomic()``).
+    def frame(self, sim, sim2, trail, rays: bool, lost: bool, draw_trail: bool, draw_ghost: bool = True) -> SceneFrame:
+        """What :meth:`draw` shows of the simulations now: copies, so another thread may draw it.
 
         Args:
             sim, sim2: the main and the compared simulation (``None`` when off).
             trail: the target's recent positions, (n, 3).
             rays: draw the lines from each camera to the target.
             lost: the target is not tracked (the rays turn red).
-            draw_trail: redraw the trail this tick.
-            draw_ghost: move the compared arm this tick.
+            draw_trail: redraw the trail with this frame.
+            draw_ghost: move the compared arm with this frame.
         """
         w = sim.world
-        self.arm.set_q(w.arm, w.q)
-        if sim2 is not None and draw_ghost:
-            self.ghost.set_q(sim2.world.arm, sim2.world.q)
-        p = w.target_position()
-        self.target.position = p
-        if draw_trail and len(trail) >= 2:
-            pts = np.asarray(trail, dtype=np.float32)
+        p = np.array(w.target_position(), dtype=np.float64)
+        cams = None
+        if rays:
+            T_l, T_r = w.camera_poses()
+            cams = np.array([T_l[:3, 3], T_r[:3, 3]])
+        return SceneFrame(
+            q=np.array(w.q, dtype=np.float64),
+            q2=np.array(sim2.world.q, dtype=np.float64) if sim2 is not None and draw_ghost else None,
+            target=p,
+            trail=np.asarray(trail, dtype=np.float32) if draw_trail and len(trail) >= 2 else None,
+            cams=cams,
+            lost=bool(lost),
+        )
+
+    def draw(self, f: SceneFrame) -> None:
+        """Move the nodes to frame ``f`` (call inside ``server.atomic()``). Forward kinematics
+        runs on the scene's own copy of the arm, so this may run on any one thread at a time."""
+        self.arm.set_q(self._fk_arm, f.q)
+        if f.q2 is not None:
+            self.ghost.set_q(self._fk_arm, f.q2)
+        self.target.position = f.target
+        if f.trail is not None:
+            pts = f.trail
             self.trail.points = np.stack([pts[:-1], pts[1:]], axis=1)
             if len(pts) != self._trail_drawn:  # the colours change only while the trail grows
                 self.trail.colors = self._trail_colors[-(len(pts) - 1) :]
                 self._trail_drawn = len(pts)
-        if rays:
-            T_l, T_r = w.camera_poses()
-            self.rays.points = np.array([[T_l[:3, 3], p], [T_r[:3, 3], p]], np.float32)
-            self.rays.colors = _RAY_LOST_RGB if lost else _RAY_RGB
+        if f.cams is not None:
+            self.rays.points = np.stack([f.cams, np.repeat(f.target[None], 2, axis=0)], axis=1).astype(np.float32)
+            self.rays.colors = _RAY_LOST_RGB if f.lost else _RAY_RGB
+
+    def update(self, sim, sim2, trail, rays: bool, lost: bool, draw_trail: bool, draw_ghost: bool = True) -> None:
+        """:meth:`draw` the :meth:`frame` of now, on this thread (call inside ``server.atomic()``)."""
+        self.draw(self.frame(sim, sim2, trail, rays, lost, draw_trail, draw_ghost))
 
     def show(self, compare: bool, rays: bool) -> None:
         """Show or hide the compared arm and the rays."""
