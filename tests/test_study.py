@@ -385,10 +385,20 @@ def test_scheduler_without_distributed_says_how_to_install_it(tmp_path):
     assert not (tmp_path / "o" / "runs.jsonl").exists()
 
 
-@pytest.mark.parametrize("name", ["table1", "robustness", "hardware"])
+@pytest.mark.parametrize("name", sorted(p.stem for p in (ROOT / "assets" / "studies").glob("*.toml")))
 def test_the_shipped_studies_are_valid(name):
     s = st.load_study(ROOT / "assets" / "studies" / f"{name}.toml")
     assert s.outputs and len(s.unique_runs()) == len(s.runs) > 0
+
+
+def test_the_envelope_study_runs_what_the_issue_names():
+    """4 noises x 3 lags x 3 true delays (untold 0, 33, 67 ms over the assumed tick) x 2 speeds x 2 modes x 5 seeds
+    (settings at their default, e.g. the 1 tick of latency, are left out of the canonical settings)."""
+    s = st.load_study(ROOT / "assets" / "studies" / "envelope.toml")
+    assert len(s.runs) == 4 * 3 * 3 * 2 * 2 * 5
+    untold = sorted({round(r.settings["plant_delay"] - 1e3 * r.settings.get("latency", 1) / 30.0, 6) for r in s.runs})
+    assert untold == [0.0, 33.333333, 66.666667]
+    assert {r.settings["target_accel"] for r in s.runs} == {5.0}
 
 
 def test_headless_trace_has_a_row_per_tick(tmp_path):
