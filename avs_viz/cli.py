@@ -209,7 +209,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
 
     o = p.add_argument_group("output")
-    o.add_argument("--json", type=Path, metavar="FILE", help="headless: write the run's summary as JSON")
+    o.add_argument(
+        "--json",
+        type=Path,
+        metavar="FILE",
+        help="headless: write the run's summary as JSON to FILE ('-': to standard output, the summary line then "
+        "goes to standard error)",
+    )
     o.add_argument("--out", type=Path, metavar="DIR", help="sweep: folder for table1.md, table1.json, table1.png")
     o.add_argument(
         "--seeds", type=_number(int), default=3, metavar="N", help="sweep: seeds per cell (default %(default)s)"
@@ -415,7 +421,8 @@ def main(argv: list[str] | None = None) -> int:
             )
             return 0
         if args.headless:
-            if args.json is not None and args.json.parent and not args.json.parent.exists():
+            to_stdout = args.json is not None and str(args.json) == "-"
+            if args.json is not None and not to_stdout and args.json.parent and not args.json.parent.exists():
                 return _fail(f"folder of --json does not exist: {args.json.parent}")
             from .sim import Simulation
 
@@ -425,6 +432,10 @@ def main(argv: list[str] | None = None) -> int:
 
                 record_trace(sim, args.trace)  # every tick to the CSV as it runs
             result = sim.run(progress=_progress_bar("run") if sys.stderr.isatty() else None)
+            if to_stdout:  # stdout is the JSON alone, for a pipe
+                print(format_summary(result), file=sys.stderr, flush=True)
+                print(dumps(result.to_json()), flush=True)
+                return 0
             if args.json is not None:
                 args.json.write_text(dumps(result.to_json()) + "\n")
             print(format_summary(result), flush=True)

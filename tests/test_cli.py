@@ -196,6 +196,19 @@ def test_json_into_a_missing_folder_is_refused(tmp_path):
     assert p.returncode == 2 and "does not exist" in p.stderr
 
 
+def _refuse(name):
+    raise ValueError(f"{name} in JSON")
+
+
+def test_json_dash_writes_the_summary_to_stdout_alone(tmp_path):
+    p = _app("--headless", "--vision", "geometric", "--duration", "2", "--json", "-")
+    assert p.returncode == 0, p.stderr
+    doc = json.loads(p.stdout, parse_constant=_refuse)  # stdout is the JSON and nothing else, NaN refused
+    assert KEYS <= set(doc) and doc["duration_s"] == 2.0
+    assert "mean error" in p.stderr  # the human summary moved to stderr
+    assert not (ROOT / "-").exists()
+
+
 def test_sweep_writes_table_json_and_plot(tmp_path):
     from avs_viz.config import RunConfig
     from avs_viz.sweep import CONTROLLERS, run_sweep
