@@ -91,6 +91,22 @@ class ControllerConfig:
             pixel noise out of the initial Jacobian).
         x_od: desired feature ``[x1, y1, x2, y2]`` [px]; ``None`` is the centre of both images.
         dt: control period T [s].
+        drive_id: identify the joint drive online (``controller.predictor.DriveModel``: an
+            FIR model from the commands to the joint increments it reads) and predict across
+            the latency with it, in every mode; ``False``: the told pipeline (each command
+            moves the joints ``latency_ticks`` later, exactly).
+        drive_lags: length of that impulse response [ticks] (more than ``latency_ticks``).
+        drive_forget: its forgetting factor per tick, ``0 < drive_forget <= 1``.
+        drive_prior: weight [(rad/s)^2] of the told pipeline as the identification's prior.
+        ff_model: the target-motion filter of extended mode: ``"imm"`` (constant velocity and
+            constant acceleration interacting, its noise adapted to the innovations,
+            ``controller.target_motion.IMMTargetFilter``), ``"ca"`` (constant acceleration alone,
+            ``AdaptiveTargetFilter``) or ``"cv"`` (constant velocity, ``TargetMotionFilter``, the
+            paper's feed-forward of velocity only). With ``imm`` and ``ca`` the acceleration is fed
+            forward too (``control.servo_command``).
+        ff_jerk_px_s3: process noise of the constant-acceleration model: the target's image jerk [px/s^3].
+        ff_restart_gate: ``imm``: normalised innovation of its constant-velocity model above
+            which both models restart from the last two measurements (an instant reversal).
     """
 
     mode: str = "extended"
@@ -113,6 +129,13 @@ class ControllerConfig:
     explore_cycles: int = 2
     x_od: tuple[float, float, float, float] | None = None
     dt: float = 1.0 / 30.0
+    drive_id: bool = True
+    drive_lags: int = 12
+    drive_forget: float = 0.99
+    drive_prior: float = 0.01
+    ff_model: str = "imm"
+    ff_jerk_px_s3: float = 2000.0
+    ff_restart_gate: float = 8.0
 
     def __post_init__(self):
         _check(self.mode in MODES, f"unknown mode {self.mode!r}; choose one of {', '.join(MODES)}")
@@ -135,6 +158,10 @@ class ControllerConfig:
             "landmark_gate_px",
             "explore_step",
             "dt",
+            "drive_forget",
+            "drive_prior",
+            "ff_jerk_px_s3",
+            "ff_restart_gate",
         ):
             _finite_number(getattr(self, name), name)
         _check(self.gain >= 0, f"gain must be >= 0, got {self.gain}")
@@ -159,6 +186,16 @@ class ControllerConfig:
             f"explore_cycles must be a whole number from 1 to 10, got {self.explore_cycles!r}",
         )
         _check(self.dt > 0, f"dt must be positive, got {self.dt}")
+        _check(isinstance(self.drive_id, bool), f"drive_id must be true or false, got {self.drive_id!r}")
+        _check(
+            isinstance(self.drive_lags, int) and self.latency_ticks + 1 <= self.drive_lags <= 60,
+            f"drive_lags must be a whole number from latency_ticks + 1 to 60, got {self.drive_lags!r}",
+        )
+        _check(0 < self.drive_forget <= 1, f"drive_forget must be in (0, 1], got {self.drive_forget}")
+        _check(self.drive_prior > 0, f"drive_prior must be positive, got {self.drive_prior}")
+        _check(self.ff_model in ("imm", "ca", "cv"), f"unknown ff_model {self.ff_model!r}; choose imm, ca or cv")
+        _check(self.ff_jerk_px_s3 > 0, f"ff_jerk_px_s3 must be positive, got {self.ff_jerk_px_s3}")
+        _check(self.ff_restart_gate > 0, f"ff_restart_gate must be positive, got {self.ff_restart_gate}")
         if self.x_od is not None:
             _check(
                 len(self.x_od) == 4 and all(math.isfinite(float(v)) for v in self.x_od), "x_od must be 4 finite numbers"

@@ -56,8 +56,9 @@ from .jacobian import (
     make_estimator,
 )
 from .landmarks import LandmarkQualifier
+from .predictor import DriveModel
 from .stereo import StereoRectifier
-from .target_motion import TargetMotionFilter
+from .target_motion import AdaptiveTargetFilter, IMMTargetFilter, TargetMotionFilter
 from .vstif import VSTIFSplit, split_rectified
 
 __all__ = ["AVSController", "ControllerStatus", "TargetMotionFilter", "damped_pinv", "servo_command"]
@@ -100,8 +101,25 @@ class AVSController:
         self.image_size = image_size
         self.rectifier: StereoRectifier | None = None
         self.estimator: JacobianEstimator | None = None
-        self.filter = TargetMotionFilter(
-            self.m, config.dt, config.ff_meas_noise_px, config.ff_accel_px_s2, config.ff_maneuver_gate
+        if config.ff_model == "imm":
+            self.filter = IMMTargetFilter(
+                self.m,
+                config.dt,
+                config.ff_meas_noise_px,
+                config.ff_accel_px_s2,
+                config.ff_jerk_px_s3,
+                gate=config.ff_restart_gate,
+            )
+        elif config.ff_model == "ca":
+            self.filter = AdaptiveTargetFilter(
+                self.m, config.dt, config.ff_meas_noise_px, config.ff_jerk_px_s3, config.ff_maneuver_gate
+            )
+        else:
+            self.filter = TargetMotionFilter(
+                self.m, config.dt, config.ff_meas_noise_px, config.ff_accel_px_s2, config.ff_maneuver_gate
+            )
+        self.drive = DriveModel(
+            self.n, config.dt, config.drive_lags, config.latency_ticks, config.drive_forget, config.drive_prior
         )
         self._restart()
 
@@ -149,6 +167,7 @@ class AVSController:
         self._rect_cache: tuple | None = None
         self._guard_for = None
         self.filter.reset()
+        self.drive.reset()
         self.status = ControllerStatus(
             "explore",
             self.config.mode,
@@ -191,6 +210,8 @@ class AVSController:
             self.estimator.rho = new.rho
         if isinstance(self.estimator, (BroydenJacobian, DynamicBroyden)):
             self.estimator.alpha = new.broyden_alpha
+        if n_lat != self.drive.b0.argmax():
+            self.drive.set_told(n_lat)
         if n_lat != len(self._pending):
             # keep the newest commands in flight, as the pipeline outside does
             old = list(self._pending)
@@ -219,6 +240,8 @@ class AVSController:
         self._check(obs)
         if self.landmarks is None or self.landmarks.n != len(obs.landmarks_ok):
             self.landmarks = LandmarkQualifier(len(obs.landmarks_ok))
+        if self.config.drive_id:
+            self.drive.observe(obs.theta, obs.t)
         if self.phase == "explore":
             u = self._explore(obs)
         else:
@@ -227,6 +250,7 @@ class AVSController:
         u = self._guard(obs.theta, u)
         if self.config.latency_ticks > 0:
             self._pending.append(u.copy())
+        self.drive.commanded(u)
         self._prev = obs
         self.status.u = u.copy()
         return u
@@ -342,7 +366,9 @@ class AVSController:
             else:
                 est.update(dtheta, x_o - prev.x_o)
         v_ro = self.filter.velocity if c.mode == "extended" else est.v if dynamic else None
-        u, v_ro = servo_command(c, est.J, self.x_od, x_o, obs.theta, v_ro, self._pending, self.theta_home)
+        a_ro = getattr(self.filter, "acceleration", None) if c.mode == "extended" else None
+        ahead = self.drive.ahead() if c.drive_id else None
+        u, v_ro = servo_command(c, est.J, self.x_od, x_o, obs.theta, v_ro, self._pending, self.theta_home, ahead, a_ro)
         status.v_target = v_ro
         status.J = est.J.copy()
         return u
@@ -443,6 +469,9 @@ class AVSController:
         return u
 
 
+AHEAD_FF = 0.5
+
+
 def servo_command(
     c: ControllerConfig,
     J: np.ndarray,
@@ -452,6 +481,8 @@ def servo_command(
     v_ro: np.ndarray | None,
     pending,
     theta_home: np.ndarray | None,
+    ahead: tuple[np.ndarray, float] | None = None,
+    a_ro: np.ndarray | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """The control law of eq. 29 with latency prediction and a null-space posture term.
 
@@ -460,7 +491,10 @@ def servo_command(
     where :math:`x_{pred} = x_o + \\sum_i \\hat J u_i T + N T \\dot x'_{ro}` is the feature
     predicted to the moment the command takes effect (``u_i`` the ``N`` commands in flight,
     ``N`` = latency ticks), ``K = gain * I`` and :math:`\\hat J^+` the damped pseudo-inverse
-    (:func:`damped_pinv`).
+    (:func:`damped_pinv`). With the drive identified (``ahead``, :class:`~.predictor.DriveModel`)
+    the told pipeline gives way to what the controller measured:
+    :math:`x_{pred} = x_o + \\hat J \\Delta\\theta_{ahead} + H \\dot x'_{ro}`, the joint motion
+    still to come from the commands in flight and the mean delay ``H`` of the new command's effect.
 
     Args:
         c: the settings (gain, damping, latency, null gain, dt).
@@ -470,6 +504,8 @@ def servo_command(
         v_ro: target image velocity [px/s] to feed forward, (m,); ``None`` for conventional AVS.
         pending: the commands issued but not yet applied, oldest first, each (n,) [rad/s].
         theta_home: posture the null-space term pulls towards, (n,) or ``None``.
+        ahead: ``(Delta theta_ahead (n,) [rad], H [s])`` from the identified drive, or ``None``:
+            the told pipeline (``pending`` and ``latency_ticks``).
 
     Returns:
         ``(u, v_ro)``: joint velocity (n,) [rad/s] before clamping, and the feed-forward used.
@@ -486,7 +522,14 @@ def servo_command(
             f"{x_od.shape}, {x_o.shape}, {v.shape}, {theta.shape}, {None if home is None else home.shape}"
         )
     x_pred = x_o
-    if c.latency_ticks > 0:
+    if ahead is not None:
+        dtheta_ahead, horizon = ahead
+        x_pred = x_o + J @ dtheta_ahead + v * horizon
+        if a_ro is not None:
+            a = np.asarray(a_ro, dtype=float)
+            x_pred = x_pred + a * (0.5 * horizon * horizon)
+            v = v + a * (horizon + AHEAD_FF * c.dt)
+    elif c.latency_ticks > 0:
         in_flight = sum(pending, np.zeros(n))  # sum of the commands in flight, (n,) [rad/s]
         x_pred = x_o + J @ in_flight * c.dt + v * (c.latency_ticks * c.dt)
     J_pinv = damped_pinv(J, c.damping)  # (n, m)

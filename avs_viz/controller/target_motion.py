@@ -101,3 +101,258 @@ class TargetMotionFilter:
         self._s, self._x, self._P = s, x, P
         self.n += 1
         return self.velocity
+
+
+class AdaptiveTargetFilter:
+    """Constant-acceleration Kalman filter per feature coordinate whose measurement noise adapts
+    to the innovations it sees, on the accumulated target motion (as :class:`TargetMotionFilter`).
+
+    Per coordinate, state ``(position [px], velocity [px/s], acceleration [px/s^2])`` with a
+    white-noise jerk of spectral density ``q^2`` (Bar-Shalom, Li & Kirubarajan, *Estimation with
+    Applications to Tracking and Navigation*, 2001, Sec. 6.2.3, the discretised continuous
+    Wiener-process acceleration model):
+
+    .. math::
+
+        F = \\begin{bmatrix} 1 & T & T^2/2 \\\\ 0 & 1 & T \\\\ 0 & 0 & 1 \\end{bmatrix}, \\quad
+        Q = q^2 \\begin{bmatrix} T^5/20 & T^4/8 & T^3/6 \\\\ T^4/8 & T^3/3 & T^2/2 \\\\
+                                 T^3/6 & T^2/2 & T \\end{bmatrix}, \\quad H = [1 \\; 0 \\; 0]
+
+    The measurement noise ``R`` per coordinate is estimated from the innovations ``y`` with
+    their predicted variance ``H P^- H^T`` removed (Sage & Husa 1969; Mehra 1972), with a
+    fading memory ``beta`` and a floor ``r_min^2``:
+
+    .. math::
+
+        \\hat R_k = \\max\\big(r_{min}^2, \\; (1 - \\beta) \\hat R_{k-1} + \\beta (y_k^2 - H P^-_k H^T)\\big)
+
+    A normalised innovation above ``gate^2`` counts as a manoeuvre the model did not expect:
+    the acceleration's variance is re-opened (``P_aa += (q_restart)^2``) so the filter follows
+    within a tick or two; the state is kept (no jump in the feed-forward).
+
+    Args:
+        m: number of feature coordinates.
+        dt: the control period T [s].
+        meas_noise_px: initial measurement noise r [px] (and the floor, ``r_min = r / 4``).
+        jerk_px_s3: ``q``, the target's image jerk [px/s^3 / sqrt(Hz)].
+        gate: normalised innovation that counts as a manoeuvre.
+        beta: fading memory of the noise estimate, ``0 < beta < 1``.
+    """
+
+    def __init__(self, m: int, dt: float, meas_noise_px: float, jerk_px_s3: float, gate: float, beta: float = 0.02):
+        self.m, self.dt = m, dt
+        self.R0 = meas_noise_px**2
+        self.R_min = self.R0 / 16.0
+        T = dt
+        self.F = np.array([[1.0, T, T * T / 2], [0.0, 1.0, T], [0.0, 0.0, 1.0]])
+        self.Q = jerk_px_s3**2 * np.array(
+            [[T**5 / 20, T**4 / 8, T**3 / 6], [T**4 / 8, T**3 / 3, T**2 / 2], [T**3 / 6, T**2 / 2, T]]
+        )
+        self.gate, self.beta = gate, beta
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the target's motion: no velocity or acceleration, wide covariances."""
+        self._s = np.zeros(self.m)
+        self._x = np.zeros((self.m, 3))
+        self._P = np.tile(np.diag([self.R0, 1e4, 1e6]), (self.m, 1, 1))  # (m, 3, 3)
+        self.R = np.full(self.m, self.R0)  # (m,) [px^2] the measurement noise estimate
+        self.n = 0
+
+    @property
+    def x(self) -> np.ndarray:
+        """Per coordinate: position [px], velocity [px/s], acceleration [px/s^2], (m, 3) (a copy)."""
+        return self._x.copy()
+
+    @property
+    def P(self) -> np.ndarray:
+        return self._P.copy()
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """The target's image velocity [px/s], (m,); zero until two measurements are in."""
+        return self._x[:, 1].copy() if self.n >= 2 else np.zeros(self.m)
+
+    @property
+    def acceleration(self) -> np.ndarray:
+        """The target's image acceleration [px/s^2], (m,); zero until three measurements are in."""
+        return self._x[:, 2].copy() if self.n >= 3 else np.zeros(self.m)
+
+    def update(self, dx_target: np.ndarray) -> np.ndarray:
+        """Fold in one step's target motion ``dx'_ro`` (m,) [px]; returns the velocity [px/s]."""
+        dx = np.asarray(dx_target, dtype=float)
+        if dx.shape != (self.m,):
+            raise ValueError(f"update expects ({self.m},) target motion, got {dx.shape}")
+        F = self.F
+        s = self._s + dx
+        x = self._x @ F.T  # (m, 3)
+        P = F @ self._P @ F.T + self.Q  # (m, 3, 3)
+        y = s - x[:, 0]
+        HPH = P[:, 0, 0]
+        if self.n >= 3:
+            self.R = np.maximum(self.R_min, (1 - self.beta) * self.R + self.beta * (y * y - HPH))
+        S = HPH + self.R
+        if self.n >= 3:
+            surprise = y * y / S > self.gate**2
+            if surprise.any():
+                P[surprise, 2, 2] += (np.sqrt(self.Q[2, 2]) * 10.0) ** 2
+                HPH = P[:, 0, 0]
+                S = HPH + self.R
+        K = P[:, :, 0] / S[:, None]  # (m, 3)
+        x = x + K * y[:, None]
+        P = P - K[:, :, None] * P[:, None, 0, :]
+        self._s, self._x, self._P = s, x, P
+        self.n += 1
+        return self.velocity
+
+
+class IMMTargetFilter:
+    """Interacting multiple models (IMM), constant velocity and constant acceleration, per feature
+    coordinate, on the accumulated target motion (as :class:`TargetMotionFilter`).
+
+    Both models share the state ``(position [px], velocity [px/s], acceleration [px/s^2])``.
+    The constant-velocity model holds the acceleration at zero and takes a white acceleration
+    of density ``q_v^2``; the constant-acceleration model a white jerk of density ``q_a^2``
+    (:class:`AdaptiveTargetFilter`'s ``F``, ``Q``). Per tick (Blom & Bar-Shalom 1988; Bar-Shalom,
+    Li & Kirubarajan 2001, Sec. 11.6.6), with the Markov switching matrix ``Pi`` (``p`` the
+    probability of a switch per tick) and the model probabilities ``mu``:
+
+    .. math::
+
+        c_j = \\sum_i \\Pi_{ij} \\mu_i, \\quad \\mu_{i|j} = \\Pi_{ij} \\mu_i / c_j, \\quad
+        x_{0j} = \\sum_i \\mu_{i|j} x_i, \\quad
+        P_{0j} = \\sum_i \\mu_{i|j} \\big(P_i + (x_i - x_{0j})(x_i - x_{0j})^T\\big)
+
+    then each model's Kalman step from ``(x_0j, P_0j)`` with innovation ``y_j``, variance
+    ``S_j``, likelihood :math:`\\Lambda_j = \\mathcal N(y_j; 0, S_j)`, and
+
+    .. math::
+
+        \\mu_j \\leftarrow \\Lambda_j c_j / \\sum_l \\Lambda_l c_l, \\qquad
+        \\hat x = \\sum_j \\mu_j x_j
+
+    The measurement noise ``R`` adapts to the combined innovations as in
+    :class:`AdaptiveTargetFilter` (Sage-Husa, with a floor). On a cruise the constant-velocity
+    model wins and the acceleration fed forward is near zero; on a finite-acceleration
+    reversal the constant-acceleration model takes over within a few ticks.
+
+    Args:
+        m: number of feature coordinates.
+        dt: the control period T [s].
+        meas_noise_px: initial measurement noise r [px] (the floor is ``r / 4``).
+        accel_px_s2: ``q_v``, the constant-velocity model's white acceleration [px/s^2].
+        jerk_px_s3: ``q_a``, the constant-acceleration model's white jerk [px/s^3].
+        p_switch: probability of a switch of model per tick.
+        beta: fading memory of the noise estimate.
+    """
+
+    def __init__(
+        self,
+        m: int,
+        dt: float,
+        meas_noise_px: float,
+        accel_px_s2: float,
+        jerk_px_s3: float,
+        p_switch: float = 0.05,
+        beta: float = 0.02,
+        gate: float = 4.0,
+    ):
+        self.m, self.dt = m, dt
+        self.gate = gate
+        T = dt
+        self.R0 = meas_noise_px**2
+        self.R_min = self.R0 / 16.0
+        F_ca = np.array([[1.0, T, T * T / 2], [0.0, 1.0, T], [0.0, 0.0, 1.0]])
+        F_cv = np.array([[1.0, T, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 0.0]])
+        Q_ca = jerk_px_s3**2 * np.array(
+            [[T**5 / 20, T**4 / 8, T**3 / 6], [T**4 / 8, T**3 / 3, T**2 / 2], [T**3 / 6, T**2 / 2, T]]
+        )
+        Q_cv = np.zeros((3, 3))
+        Q_cv[:2, :2] = accel_px_s2**2 * np.array([[T**4 / 4, T**3 / 2], [T**3 / 2, T**2]])
+        self.F = np.stack([F_cv, F_ca])  # (2, 3, 3)
+        self.Q = np.stack([Q_cv, Q_ca])  # (2, 3, 3)
+        self.Pi = np.array([[1 - p_switch, p_switch], [p_switch, 1 - p_switch]])
+        self.beta = beta
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the target's motion: no velocity or acceleration, wide covariances, both models alike."""
+        self._s = np.zeros(self.m)
+        self._xj = np.zeros((2, self.m, 3))
+        self._Pj = np.tile(np.diag([self.R0, 1e4, 1e6]), (2, self.m, 1, 1))  # (2, m, 3, 3)
+        self._Pj[0, :, 2, 2] = 0.0  # the constant-velocity model: no acceleration
+        self.mu = np.full((2, self.m), 0.5)
+        self.R = np.full(self.m, self.R0)
+        self._x = np.zeros((self.m, 3))
+        self.n = 0
+
+    @property
+    def x(self) -> np.ndarray:
+        """Per coordinate: the combined position [px], velocity [px/s], acceleration [px/s^2], (m, 3)."""
+        return self._x.copy()
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """The target's image velocity [px/s], (m,); zero until two measurements are in."""
+        return self._x[:, 1].copy() if self.n >= 2 else np.zeros(self.m)
+
+    @property
+    def acceleration(self) -> np.ndarray:
+        """The target's image acceleration [px/s^2], (m,); zero until three measurements are in."""
+        return self._x[:, 2].copy() if self.n >= 3 else np.zeros(self.m)
+
+    def update(self, dx_target: np.ndarray) -> np.ndarray:
+        """Fold in one step's target motion ``dx'_ro`` (m,) [px]; returns the velocity [px/s].
+
+        A step of velocity that the constant-velocity model, on its own prediction, finds
+        beyond ``gate`` standard deviations (an instant reversal) restarts both models from
+        the last two measurements, as :class:`TargetMotionFilter` does; such a tick does not
+        teach the noise estimate.
+        """
+        dx = np.asarray(dx_target, dtype=float)
+        if dx.shape != (self.m,):
+            raise ValueError(f"update expects ({self.m},) target motion, got {dx.shape}")
+        T = self.dt
+        s = self._s + dx
+        restart = np.zeros(self.m, dtype=bool)
+        if self.n >= 3:
+            x_cv, P_cv = self._xj[0], self._Pj[0]  # the constant-velocity model's own prediction, before mixing
+            y_cv = s - (x_cv[:, 0] + T * x_cv[:, 1])
+            S_cv = P_cv[:, 0, 0] + 2 * T * P_cv[:, 0, 1] + T * T * P_cv[:, 1, 1] + self.Q[0, 0, 0] + self.R
+            restart = y_cv * y_cv / S_cv > self.gate**2  # (m,)
+        # mixing
+        c = self.Pi.T @ self.mu  # (2, m): c_j
+        w = self.Pi[:, :, None] * self.mu[:, None, :] / c[None, :, :]  # (i, j, m): mu_{i|j}
+        x0 = np.einsum("ijm,imk->jmk", w, self._xj)  # (2, m, 3)
+        d = self._xj[:, None] - x0[None]  # (i, j, m, 3)
+        P0 = np.einsum("ijm,ijmkl->jmkl", w, self._Pj[:, None] + d[..., :, None] * d[..., None, :])
+        # each model's Kalman step
+        F = self.F[:, None]  # (2, 1, 3, 3)
+        x = np.einsum("jkl,jml->jmk", self.F, x0)  # (2, m, 3)
+        P = F @ P0 @ np.swapaxes(F, -1, -2) + self.Q[:, None]  # (2, m, 3, 3)
+        y = s[None] - x[..., 0]  # (2, m)
+        HPH = P[..., 0, 0]
+        if self.n >= 3:
+            y_c = (self.mu * y).sum(0)
+            hph_c = (self.mu * (HPH + (y - y_c) ** 2)).sum(0)
+            R_new = np.maximum(self.R_min, (1 - self.beta) * self.R + self.beta * (y_c * y_c - hph_c))
+            self.R = np.where(restart, self.R, R_new)
+        S = HPH + self.R[None]  # (2, m)
+        K = P[..., :, 0] / S[..., None]  # (2, m, 3)
+        x = x + K * y[..., None]
+        P = P - K[..., :, None] * P[..., None, 0, :]
+        if self.n >= 2:
+            lik = np.exp(-0.5 * y * y / S) / np.sqrt(2 * np.pi * S)  # (2, m)
+            mu = lik * c + 1e-300
+            self.mu = mu / mu.sum(0)
+        if restart.any():
+            R = self.R[restart]
+            x[:, restart] = np.column_stack([s, (s - self._s) / T, np.zeros(self.m)])[restart]
+            Pr = np.zeros((int(restart.sum()), 3, 3))
+            Pr[:, 0, 0], Pr[:, 0, 1], Pr[:, 1, 0], Pr[:, 1, 1] = R, R / T, R / T, 2 * R / T**2
+            P[:, restart] = Pr
+            self.mu[:, restart] = np.array([[0.99], [0.01]])
+        self._xj, self._Pj, self._s = x, P, s
+        self._x = (self.mu[..., None] * x).sum(0)
+        self.n += 1
+        return self.velocity
