@@ -171,7 +171,8 @@ def fundamental_8point(pts_left: np.ndarray, pts_right: np.ndarray) -> np.ndarra
     a = _homogeneous(pl) @ T_l.T  # (N, 3)
     b = _homogeneous(pr) @ T_r.T  # (N, 3)
     A = (b[:, :, None] * a[:, None, :]).reshape(len(pl), 9)  # (N, 9): row = vec(x_r x_l^T)
-    _, S, Vt = np.linalg.svd(A, full_matrices=True)
+    # the thin SVD from 9 rows on: the full one builds an (N, N) U, ~0.1 s for a pool of 600 points
+    _, S, Vt = np.linalg.svd(A, full_matrices=len(A) < 9)  # Vt (9, 9)
     if S[7] <= _RANK_TOL * S[0]:
         raise RectificationError(
             "degenerate correspondences: they admit a family of fundamental matrices "
