@@ -107,6 +107,7 @@ class ControllerConfig:
         ff_jerk_px_s3: process noise of the constant-acceleration model: the target's image jerk [px/s^3].
         ff_restart_gate: ``imm``: normalised innovation of its constant-velocity model above
             which both models restart from the last two measurements (an instant reversal).
+        ff_imm_switch: ``imm``: probability per tick of a switch between its two models.
     """
 
     mode: str = "extended"
@@ -135,7 +136,8 @@ class ControllerConfig:
     drive_prior: float = 0.01
     ff_model: str = "imm"
     ff_jerk_px_s3: float = 2000.0
-    ff_restart_gate: float = 8.0
+    ff_restart_gate: float = 4.0
+    ff_imm_switch: float = 0.02
 
     def __post_init__(self):
         _check(self.mode in MODES, f"unknown mode {self.mode!r}; choose one of {', '.join(MODES)}")
@@ -162,6 +164,7 @@ class ControllerConfig:
             "drive_prior",
             "ff_jerk_px_s3",
             "ff_restart_gate",
+            "ff_imm_switch",
         ):
             _finite_number(getattr(self, name), name)
         _check(self.gain >= 0, f"gain must be >= 0, got {self.gain}")
@@ -196,6 +199,7 @@ class ControllerConfig:
         _check(self.ff_model in ("imm", "ca", "cv"), f"unknown ff_model {self.ff_model!r}; choose imm, ca or cv")
         _check(self.ff_jerk_px_s3 > 0, f"ff_jerk_px_s3 must be positive, got {self.ff_jerk_px_s3}")
         _check(self.ff_restart_gate > 0, f"ff_restart_gate must be positive, got {self.ff_restart_gate}")
+        _check(0 < self.ff_imm_switch < 0.5, f"ff_imm_switch must be in (0, 0.5), got {self.ff_imm_switch}")
         if self.x_od is not None:
             _check(
                 len(self.x_od) == 4 and all(math.isfinite(float(v)) for v in self.x_od), "x_od must be 4 finite numbers"

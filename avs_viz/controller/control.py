@@ -108,6 +108,7 @@ class AVSController:
                 config.ff_meas_noise_px,
                 config.ff_accel_px_s2,
                 config.ff_jerk_px_s3,
+                p_switch=config.ff_imm_switch,
                 gate=config.ff_restart_gate,
             )
         elif config.ff_model == "ca":

@@ -231,10 +231,16 @@ class IMMTargetFilter:
         \\mu_j \\leftarrow \\Lambda_j c_j / \\sum_l \\Lambda_l c_l, \\qquad
         \\hat x = \\sum_j \\mu_j x_j
 
-    The measurement noise ``R`` adapts to the combined innovations as in
-    :class:`AdaptiveTargetFilter` (Sage-Husa, with a floor). On a cruise the constant-velocity
-    model wins and the acceleration fed forward is near zero; on a finite-acceleration
-    reversal the constant-acceleration model takes over within a few ticks.
+    The measurement noise ``R`` adapts to the combined innovation ``y_c = sum_j mu_j y_j`` as in
+    :class:`AdaptiveTargetFilter` (Sage-Husa, with a floor), its spread
+    ``h_c = sum_j mu_j (H P_j^- H^T + (y_j - y_c)^2)`` removed and each tick's square clipped
+    at ``4 (h_c + R)`` (a robust, Huber-like estimate: a manoeuvre's innovations would
+    otherwise inflate ``R`` tenfold and blunt the restart below). On a cruise the
+    constant-velocity model wins and the acceleration fed forward is near zero; on a
+    finite-acceleration reversal the constant-acceleration model takes over within a few ticks;
+    a step of velocity (an instant reversal) that both models, each on its own prediction,
+    find beyond ``gate`` standard deviations restarts both from the last two measurements,
+    :math:`x = (s_k, (s_k - s_{k-1}) / T, 0)`, as :class:`TargetMotionFilter` does.
 
     Args:
         m: number of feature coordinates.
@@ -244,6 +250,7 @@ class IMMTargetFilter:
         jerk_px_s3: ``q_a``, the constant-acceleration model's white jerk [px/s^3].
         p_switch: probability of a switch of model per tick.
         beta: fading memory of the noise estimate.
+        gate: normalised innovation of both models that restarts them (a step of velocity).
     """
 
     def __init__(
@@ -253,7 +260,7 @@ class IMMTargetFilter:
         meas_noise_px: float,
         accel_px_s2: float,
         jerk_px_s3: float,
-        p_switch: float = 0.05,
+        p_switch: float = 0.02,
         beta: float = 0.02,
         gate: float = 4.0,
     ):
@@ -304,8 +311,8 @@ class IMMTargetFilter:
     def update(self, dx_target: np.ndarray) -> np.ndarray:
         """Fold in one step's target motion ``dx'_ro`` (m,) [px]; returns the velocity [px/s].
 
-        A step of velocity that the constant-velocity model, on its own prediction, finds
-        beyond ``gate`` standard deviations (an instant reversal) restarts both models from
+        A step of velocity that both models, each on its own prediction, find beyond ``gate``
+        standard deviations (an instant reversal) restarts both models from
         the last two measurements, as :class:`TargetMotionFilter` does; such a tick does not
         teach the noise estimate.
         """
@@ -316,10 +323,11 @@ class IMMTargetFilter:
         s = self._s + dx
         restart = np.zeros(self.m, dtype=bool)
         if self.n >= 3:
-            x_cv, P_cv = self._xj[0], self._Pj[0]  # the constant-velocity model's own prediction, before mixing
-            y_cv = s - (x_cv[:, 0] + T * x_cv[:, 1])
-            S_cv = P_cv[:, 0, 0] + 2 * T * P_cv[:, 0, 1] + T * T * P_cv[:, 1, 1] + self.Q[0, 0, 0] + self.R
-            restart = y_cv * y_cv / S_cv > self.gate**2  # (m,)
+            # each model's own prediction, before mixing: a step of velocity surprises both
+            x_own = np.einsum("jkl,jml->jmk", self.F, self._xj)[..., 0]  # (2, m)
+            FPF = np.einsum("jk,jmkl,jl->jm", self.F[:, 0], self._Pj, self.F[:, 0])  # (2, m): H F P F^T H^T
+            S_own = FPF + self.Q[:, None, 0, 0] + self.R[None]
+            restart = ((s[None] - x_own) ** 2 / S_own).min(0) > self.gate**2  # (m,)
         # mixing
         c = self.Pi.T @ self.mu  # (2, m): c_j
         w = self.Pi[:, :, None] * self.mu[:, None, :] / c[None, :, :]  # (i, j, m): mu_{i|j}
@@ -335,7 +343,8 @@ class IMMTargetFilter:
         if self.n >= 3:
             y_c = (self.mu * y).sum(0)
             hph_c = (self.mu * (HPH + (y - y_c) ** 2)).sum(0)
-            R_new = np.maximum(self.R_min, (1 - self.beta) * self.R + self.beta * (y_c * y_c - hph_c))
+            e2 = np.minimum(y_c * y_c, 4.0 * (hph_c + self.R))  # an outlier teaches at most (2 sigma)^2
+            R_new = np.maximum(self.R_min, (1 - self.beta) * self.R + self.beta * (e2 - hph_c))
             self.R = np.where(restart, self.R, R_new)
         S = HPH + self.R[None]  # (2, m)
         K = P[..., :, 0] / S[..., None]  # (2, m, 3)
