@@ -14,6 +14,15 @@ The loop per tick ``k`` (period ``T``):
 Before tracking starts the controller explores with small joint moves while the target
 stands still (its initial Jacobian); the target's clock starts when tracking does, and the
 metrics skip ``settle_s`` after that.
+
+Calibration (``docs/calibration.md``): the rig is rigid, so one fundamental matrix holds at
+every pose. The marks seen by both cameras are gathered through vision (with its noise) at
+the start pose and at every exploration pose, and pooled into one robust calibration
+(:meth:`AVSController.calibrate_views`) when exploration ends, before the first extended
+tracking tick. If the pool does not calibrate, the run does not stop: it tracks as
+conventional AVS, with a notice, gathering a view per tick and retrying every
+``CALIBRATION_RETRY_TICKS`` ticks, and turns extended once a calibration succeeds. The
+other modes need no rectification: they calibrate only when switched to extended.
 """
 
 from __future__ import annotations
@@ -29,7 +38,7 @@ import numpy as np
 
 from .config import RunConfig, live_names, plant_preset
 from .controller.control import AVSController
-from .errors import AVSError, ConfigError
+from .errors import AVSError, ConfigError, RectificationError
 from .interface import Observation, TrackedFeatures
 from .jsonout import plain
 from .world.plant import frame_dropped
@@ -110,6 +119,11 @@ class RunResult:
     target_accel: float = float("inf")  # the line's reversals [m/s^2]; null: instant
     frame_drop: float = 0.0  # probability of losing an image pair
     frames_dropped: int = 0  # image pairs lost in the tracking phase
+    # the calibration (docs/calibration.md): poses pooled into the rectification in use (0: none;
+    # calibration_residual_px is then null) and the tracking ticks an extended run spent as
+    # conventional AVS waiting for a calibration that succeeds
+    calibration_views: int = 0
+    uncalibrated_ticks: int = 0
 
     def to_json(self) -> dict:
         """The documented keys, as strict JSON values: ``None`` (``null``) where a number does
@@ -206,8 +220,9 @@ class Simulation:
     def __init__(self, run: RunConfig, jacobian_every: int = 3, camera_thread: bool | None = None):
         run = _resolved_delay(run)
         self.run_config = run
-        # a fourth child for the frame drops: the first three (and today's streams) are unchanged
-        seeds = np.random.SeedSequence(run.seed).spawn(4)
+        # a fourth child for the frame drops, a fifth for the noise of the calibration views
+        # after the start pose's: the first three (and their streams) are unchanged
+        seeds = np.random.SeedSequence(run.seed).spawn(5)
         self.world = World(
             run.world, np.random.default_rng(seeds[0]), dt=run.controller.dt, latency_ticks=run.controller.latency_ticks
         )
@@ -222,9 +237,15 @@ class Simulation:
         else:
             self.vision = GeometricVision(self.world, noise, np.random.default_rng(seeds[1]))
         self.controller = AVSController(run.controller, self.world.joint_limits(), (run.world.width, run.world.height))
-        pl, pr = self.vision.calibration_points()
-        rect = self.controller.calibrate(pl, pr)
-        self.calibration_residual_px = float(rect.calibration_residual_px)
+        self._calibration_rng = np.random.default_rng(seeds[4])
+        #: ``[(pts_left, pts_right), ...]``: the marks seen at each pose so far, the start pose
+        #: first (its noise from the vision's own stream, as when it was the only view)
+        self.calibration_views: list[tuple[np.ndarray, np.ndarray]] = [self.vision.calibration_points()]
+        self.calibration_residual_px = float("nan")  # of the rectification in use; NaN: none yet
+        self.calibration_error = ""  # why the last calibration failed ("" if none did)
+        self.uncalibrated_ticks = 0
+        self._calibration_views_used = 0
+        self._awaiting_calibration = False  # extended requested, running conventional meanwhile
         self.jacobian_every = jacobian_every
         self.tick_count = 0
         self.exploration_ticks = 0
@@ -269,6 +290,12 @@ class Simulation:
         if "plant" in changes:  # a preset sets all its values; a value given with it overrides it
             changes = {**plant_preset(changes["plant"]), **changes}
         new = _resolved_delay(self.run_config.with_(**changes))  # validates the whole configuration
+        c = self.controller
+        if changes.get("mode") == "extended" and c.phase == "track" and c.rectifier is None and not self.calibrate():
+            raise AVSError(
+                f"extended mode needs the rectification: the calibration from {len(self.calibration_views)} "
+                f"views failed ({self.calibration_error})"
+            )
         w = self.world
         old = self.run_config.world
         line = None
@@ -287,8 +314,59 @@ class Simulation:
         ctrl = {k: v for k, v in changes.items() if k in live_names("controller")}
         if ctrl:
             self.controller.set_params(**ctrl)
+            if "mode" in ctrl:
+                self._awaiting_calibration = False  # the mode asked for is the mode run
         self.run_config = new
         return new
+
+    #: an extended run whose calibration failed retries it every this many tracking ticks
+    CALIBRATION_RETRY_TICKS = 15
+    #: the most poses pooled (the oldest after the exploration's are dropped first)
+    CALIBRATION_MAX_VIEWS = 200
+
+    def calibrate(self) -> bool:
+        """Calibrate the controller from every view gathered so far (pooled, robust); ``True``
+        when it succeeded. A failure keeps the views, the previous rectification (if any) and
+        its reason in ``calibration_error``."""
+        try:
+            rect = self.controller.calibrate_views(self.calibration_views)
+        except RectificationError as e:
+            self.calibration_error = str(e)
+            return False
+        self.calibration_error = ""
+        self.calibration_residual_px = float(rect.calibration_residual_px)
+        self._calibration_views_used = len(self.calibration_views)
+        return True
+
+    def _calibration_tick(self, explored: bool, dropped: bool) -> str:
+        """Gather this pose's view while the controller needs a rectification it has not got;
+        calibrate when exploration ends (``explored``) in extended mode, retry while waiting.
+        Returns the notice for the user ("" if none)."""
+        ctrl = self.controller
+        if ctrl.rectifier is not None or dropped:
+            return ""
+        views = self.calibration_views
+        if ctrl.phase == "explore" or explored or self._awaiting_calibration:
+            views.append(self.vision.calibration_points(self._calibration_rng))
+            if len(views) > self.CALIBRATION_MAX_VIEWS:
+                del views[self.exploration_ticks + 1]  # keep the exploration's views
+        if explored and ctrl.config.mode == "extended":
+            if self.calibrate():
+                return ""
+            ctrl.set_params(mode="conventional")  # the run starts; extended once calibrated
+            self._awaiting_calibration = True
+        elif self._awaiting_calibration:
+            self.uncalibrated_ticks += 1
+            if self.uncalibrated_ticks % self.CALIBRATION_RETRY_TICKS == 0 and self.calibrate():
+                ctrl.set_params(mode="extended")
+                self._awaiting_calibration = False
+                return f"calibrated from {len(views)} views: extended AVS from the next tick"
+        if not self._awaiting_calibration:
+            return ""
+        return (
+            f"extended AVS not calibrated ({self.calibration_error}): conventional AVS until a "
+            f"calibration from more views succeeds ({len(views)} so far)"
+        )
 
     def tick(self) -> TickRecord:
         t0 = time.perf_counter()
@@ -301,8 +379,11 @@ class Simulation:
         else:
             obs = self.observe()
             u = self.controller.step(obs)
-        x_true, x_prime_true = w.true_features(np.stack([w.target_position(), self._prev_target]))
+        note = self._calibration_tick(not was_tracking and self.tracking, dropped)
         st = self.controller.status
+        if note:
+            st.notice = f"{note}; {st.notice}" if st.notice else note
+        x_true, x_prime_true = w.true_features(np.stack([w.target_position(), self._prev_target]))
         vstif_err = float("nan")
         if st.x_prime is not None and was_tracking and not dropped:
             vstif_err = math.hypot(*(st.x_prime[:2] - x_prime_true[:2]).tolist())
@@ -433,6 +514,8 @@ class Simulation:
             target_accel=float(wc.target_accel),
             frame_drop=float(wc.frame_drop),
             frames_dropped=int(s.frames_dropped),
+            calibration_views=self._calibration_views_used,
+            uncalibrated_ticks=self.uncalibrated_ticks,
         )
 
 

@@ -158,3 +158,72 @@ def test_unknown_method_is_refused():
     rng = np.random.default_rng(5)
     with pytest.raises(RectificationError, match="unknown method"):
         StereoRectifier.from_views(noisy_views(rng, scene(rng, 10), 2, 0.0), SIZE, method="magic")
+
+
+# ---------------------------------------------------------------------------- in the run
+# The run's pooled calibration (avs_viz.sim.Simulation gathers the marks at the start pose and
+# at every exploration pose; AVSController.calibrate_views pools them), against the true F of
+# the simulated rig, written here from the two cameras' projection matrices.
+
+
+def true_fundamental(K, T_wc_left, T_wc_right):
+    """``F`` (unit norm) of two pinhole cameras ``K [R | t]`` (camera-to-world poses, OpenCV
+    axes): :math:`F = [e_r]_\\times P_r P_l^+` with :math:`e_r = P_r C_l` (Hartley & Zisserman 9.2)."""
+
+    def P(T):
+        R = T[:3, :3].T
+        return K @ np.hstack([R, (-R @ T[:3, 3])[:, None]])
+
+    P_l, P_r = P(T_wc_left), P(T_wc_right)
+    e = P_r @ np.append(T_wc_left[:3, 3], 1.0)
+    e_x = np.array([[0.0, -e[2], e[1]], [e[2], 0.0, -e[0]], [-e[1], e[0], 0.0]])
+    F = e_x @ P_r @ np.linalg.pinv(P_l)
+    return F / np.linalg.norm(F)
+
+
+def explored(noise_px, seed):
+    """A geometric-vision run of the default scene, ticked until exploration has ended."""
+    from avs_viz.config import RunConfig
+    from avs_viz.sim import Simulation
+
+    sim = Simulation(RunConfig(duration=3.0, seed=seed).with_(vision="geometric", noise_px=noise_px))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        while not sim.tracking:
+            sim.tick()
+    return sim
+
+
+def true_marks(world):
+    """Noise-free projections of the marks in view at the arm's current pose, (K, 2) each."""
+    p = world.project()
+    ok = np.concatenate([p.landmarks_visible, p.calibration_visible])
+    left = np.vstack([p.landmarks_left, p.calibration_left])[ok]
+    return left, np.vstack([p.landmarks_right, p.calibration_right])[ok]
+
+
+def test_the_run_pools_the_exploration_poses_into_the_rigs_true_fundamental_matrix():
+    """Noise-free marks, seed 0 (any: the geometry is exact): the run's F is the rig's to
+    rounding, and it came from the start pose plus one view per exploration tick."""
+    sim = explored(0.0, 0)
+    w = sim.world
+    F_true = true_fundamental(w.camera.K, *w.camera_poses())
+    sim.world.step(np.full(w.n_joints, 0.3))  # the rig is rigid: another pose, the same F
+    np.testing.assert_allclose(true_fundamental(w.camera.K, *w.camera_poses()), F_true, atol=1e-12)
+    F = sim.controller.rectifier.F
+    np.testing.assert_allclose(F * np.sign((F * F_true).sum()), F_true, atol=1e-10)
+    assert len(sim.calibration_views) == sim.exploration_ticks + 1
+    assert sim.summary(1.0).calibration_views == len(sim.calibration_views)
+
+
+def test_at_2px_the_pooled_epipolar_geometry_is_the_true_one_within_the_noise():
+    """2 px noise, seeds 0-4 (all five, none chosen): the marks' true correspondences lie
+    within 2 px (max) and 0.5 px (median) of the run's epipolar geometry, and within 3.5 px of
+    one row through its rectification."""
+    for seed in range(5):
+        sim = explored(2.0, seed)
+        rect = sim.controller.rectifier
+        left, right = true_marks(sim.world)
+        d = sampson_distance(rect.F, left, right)
+        assert np.median(d) < 0.5 and d.max() < 2.0, seed
+        assert rect.row_residual(left, right).max() < 3.5, seed

@@ -147,6 +147,25 @@ class AVSController:
         self._rect_cache = None
         return rect
 
+    def calibrate_views(self, views, max_distance_px: float = 3.0) -> StereoRectifier:
+        """Rectification from the marks seen at several poses of the rigid rig, pooled: one
+        fundamental matrix fitted robustly over all of them (:meth:`StereoRectifier.from_views`,
+        LMedS, affine fallback); the robust form of :meth:`calibrate`, at the same times.
+
+        Args:
+            views: ``[(pts_left, pts_right), ...]``, the marks seen by both cameras at each
+                pose, (N_i, 2) each [px].
+            max_distance_px: largest accepted median distance of the marks to their epipolar
+                lines [px].
+
+        Raises ``RectificationError`` when the pool does not calibrate; the controller keeps
+        no half-built state then (a rectifier it had stays).
+        """
+        rect = StereoRectifier.from_views(views, image_size=self.image_size, max_distance_px=max_distance_px)
+        self.rectifier = rect
+        self._rect_cache = None
+        return rect
+
     @property
     def rejected(self) -> np.ndarray | None:
         """(L,) landmarks rejected as not stationary (``None`` before the first observation)."""

@@ -41,13 +41,15 @@ class GeometricVision:
     def _noisy(self, uv: np.ndarray) -> np.ndarray:
         return _with_noise(uv, self.noise_px, self.rng)
 
-    def calibration_points(self) -> tuple[np.ndarray, np.ndarray]:
-        """Marks seen by both cameras at the start pose: landmarks and calibration marks."""
+    def calibration_points(self, rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Marks seen by both cameras at the current pose: landmarks and calibration marks,
+        (K, 2) each [px], with the pixel noise (drawn from ``rng``, default the vision's own)."""
         p = self.world.project()
         ok_l = np.concatenate([p.landmarks_visible, p.calibration_visible])
         left = np.vstack([p.landmarks_left, p.calibration_left])[ok_l]
         right = np.vstack([p.landmarks_right, p.calibration_right])[ok_l]
-        return self._noisy(left), self._noisy(right)
+        rng = self.rng if rng is None else rng
+        return _with_noise(left, self.noise_px, rng), _with_noise(right, self.noise_px, rng)
 
     def measure(self) -> TrackedFeatures:
         w = self.world
@@ -108,19 +110,27 @@ class RenderVision:
         p = world.project()
         self.left = StereoFeatureTracker(gl, np.vstack([p.target_left[None], p.landmarks_left]), self.tracker_config)
         self.right = StereoFeatureTracker(gr, np.vstack([p.target_right[None], p.landmarks_right]), self.tracker_config)
-        self._calib_sel = (p.calibration_left[p.calibration_visible], p.calibration_right[p.calibration_visible])
+        # the calibration's own trackers: templates of the landmarks and calibration marks cut
+        # from the first (whole) images, then followed from pose to pose by calibration_points()
+        c = self.tracker_config
+        self._calib = (c.near_tracker(c.calibration_radius), c.near_tracker(c.calibration_radius))
+        self._calib[0].init(gl, np.vstack([self.left.uv[1:], p.calibration_left[p.calibration_visible]]))
+        self._calib[1].init(gr, np.vstack([self.right.uv[1:], p.calibration_right[p.calibration_visible]]))
 
     def _scene(self) -> tuple[list, tuple[np.ndarray, np.ndarray]]:
         """The markers in view now and the two camera poses."""
         return self.world.scene_markers(self._landmark_markers), self.world.camera_poses()
 
-    def render(self) -> tuple[np.ndarray, np.ndarray]:
+    def render(self, rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Both whole images at the current pose, their image noise drawn from ``rng`` (default
+        the vision's own)."""
+        rng = self.rng if rng is None else rng
         markers, (T_l, T_r) = self._scene()
         r, k1 = self.renderer, self.world.config.distortion_k1
         if k1 == 0.0:
-            return (r.render(T_l, markers, self.rng), r.render(T_r, markers, self.rng))
+            return (r.render(T_l, markers, rng), r.render(T_r, markers, rng))
         views = r.views((T_l, T_r), markers)
-        return tuple(r.exposed([v], k1, r.draw_noise(self.rng)) for v in views)
+        return tuple(r.exposed([v], k1, r.draw_noise(rng)) for v in views)
 
     def _exposure_views(self, markers: list) -> tuple[list, list] | None:
         """The left and right views at the exposure's sub-frames (the arm's pose from the plant,
@@ -137,19 +147,21 @@ class RenderVision:
             right.append(view_r)
         return left, right
 
-    def calibration_points(self) -> tuple[np.ndarray, np.ndarray]:
-        """Track landmarks and calibration marks in a fresh frame of the start pose (used once),
-        as the near search does, within ``calibration_radius``."""
-        cal_l, cal_r = self._calib_sel
-        gl, gr = (to_gray(im) for im in self.images)
-        c = self.tracker_config
-        tl, tr = c.near_tracker(c.calibration_radius), c.near_tracker(c.calibration_radius)
-        tl.init(gl, np.vstack([self.left.uv[1:], cal_l]))
-        tr.init(gr, np.vstack([self.right.uv[1:], cal_r]))
-        gl2, gr2 = (to_gray(im) for im in self.render())
-        rl, rr = tl.track(gl2), tr.track(gr2)
+    def calibration_points(self, rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Landmarks and calibration marks found in both images of a fresh whole frame at the
+        current pose, (K, 2) each [px], with the pixel noise.
+
+        The calibration's own trackers (templates from the first frame, as the operator
+        selected the marks) search within ``calibration_radius`` of where they last found each
+        mark, so a call per pose follows the marks as the arm explores. A mark not found in
+        both images is left out of this view. The frame's image noise and the pixel noise are
+        drawn from ``rng`` (default the vision's own). Costs one whole render of both images.
+        """
+        rng = self.rng if rng is None else rng
+        gl, gr = (to_gray(im) for im in self.render(rng))
+        rl, rr = self._calib[0].track(gl), self._calib[1].track(gr)
         ok = rl.ok & rr.ok
-        return self._noisy(rl.uv[ok]), self._noisy(rr.uv[ok])
+        return _with_noise(rl.uv[ok], self.noise_px, rng), _with_noise(rr.uv[ok], self.noise_px, rng)
 
     def _noisy(self, uv: np.ndarray) -> np.ndarray:
         return _with_noise(uv, self.noise_px, self.rng)

@@ -39,15 +39,17 @@ NOISES = (0.3, 1.0, 2.0, 3.0)
 
 
 def gather_views(world_config: WorldConfig, seed: int, noise_px: float, controller: ControllerConfig):
-    """``(world, views)``: the marks seen at the start pose and after every exploration move."""
-    seeds = np.random.SeedSequence(seed).spawn(3)  # as avs_viz.sim.Simulation
+    """``(world, views)``: the marks seen at the start pose and after every exploration move
+    (the start pose's noise from the vision's stream, the others' from the calibration's)."""
+    seeds = np.random.SeedSequence(seed).spawn(5)  # as avs_viz.sim.Simulation
     world = World(world_config, np.random.default_rng(seeds[0]), dt=controller.dt)
     vision = GeometricVision(world, noise_px, np.random.default_rng(seeds[1]))
+    calibration_rng = np.random.default_rng(seeds[4])
     views = [vision.calibration_points()]
     moves = np.tile(exploration_moves(world.n_joints, controller.explore_step), (controller.explore_cycles, 1))
     for move in moves:
         world.step(move / controller.dt)
-        views.append(vision.calibration_points())
+        views.append(vision.calibration_points(calibration_rng))
     return world, views
 
 
