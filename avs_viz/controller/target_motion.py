@@ -314,14 +314,15 @@ class IMMTargetFilter:
         A step of velocity that both models, each on its own prediction, find beyond ``gate``
         standard deviations (an instant reversal) restarts both models from
         the last two measurements, as :class:`TargetMotionFilter` does; such a tick does not
-        teach the noise estimate.
+        teach the noise estimate. The second measurement starts the filter the same way
+        (two-point initialisation: no acceleration, the velocity of the difference).
         """
         dx = np.asarray(dx_target, dtype=float)
         if dx.shape != (self.m,):
             raise ValueError(f"update expects ({self.m},) target motion, got {dx.shape}")
         T = self.dt
         s = self._s + dx
-        restart = np.zeros(self.m, dtype=bool)
+        restart = np.full(self.m, self.n == 1)  # the second measurement: start from two points
         if self.n >= 3:
             # each model's own prediction, before mixing: a step of velocity surprises both
             x_own = np.einsum("jkl,jml->jmk", self.F, self._xj)[..., 0]  # (2, m)
