@@ -1,5 +1,6 @@
 """Small helpers shared by the tests."""
 
+import copy
 import socket
 import time
 
@@ -36,3 +37,14 @@ def facing_marker(center, kind="landmark", index=0, size=0.1, tilt=(0.0, 0.0)) -
         index=index,
         up=np.array([0.0, -1.0, 0.0]),
     )
+
+
+def unbuildable(run):
+    """``run`` with its world naming an arm that does not exist, set past the configuration's
+    checks: building a Simulation of it raises ConfigError (an AVSError) in the World, as any
+    set-up that cannot start does, here or in a child process (the config pickles as it is)."""
+    world = copy.copy(run.world)
+    object.__setattr__(world, "arm", "no-such-arm")
+    out = copy.copy(run)
+    object.__setattr__(out, "world", world)
+    return out

@@ -21,8 +21,9 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # run from a checkout without installing the package
     sys.path.insert(0, str(ROOT))
 
+from _util import unbuildable  # noqa: E402
+
 from avs_viz.config import LIVE_SETTINGS, MODES, RunConfig  # noqa: E402
-from avs_viz.errors import RectificationError  # noqa: E402
 from avs_viz.viz.app import DemoApp  # noqa: E402
 from avs_viz.viz.loop import coerce, live_value  # noqa: E402
 from avs_viz.viz.panels import NUDGE_S, slider_shows  # noqa: E402
@@ -154,27 +155,23 @@ def test_coerce_refuses_what_is_not_a_number_of_the_setting():
         coerce(latency, 2.5)
 
 
-def _failing_seed() -> int:
-    """A seed whose calibration fails at 3 px pixel noise (RectificationError), found here."""
-    from avs_viz.sim import Simulation
+def test_a_reset_or_compare_that_cannot_start_leaves_the_running_simulation(monkeypatch):
+    from avs_viz.viz import loop as loop_module
 
-    for seed in range(20):
-        try:
-            Simulation(RunConfig(seed=seed).with_(vision="geometric", noise_px=3.0))
-        except RectificationError:
-            return seed
-    pytest.skip("no seed below 20 fails its calibration at 3 px: nothing to refuse")
-
-
-def test_a_reset_or_compare_that_cannot_start_leaves_the_running_simulation():
-    seed = _failing_seed()
-    app = DemoApp(RunConfig(seed=seed).with_(vision="geometric"), port=0, light=True)
+    app = DemoApp(RunConfig().with_(vision="geometric"), port=0, light=True)
     app.start(thread=False)
     try:
         for _ in range(5):
             app.tick()
-        app.request("set", noise_px=3.0)  # the running simulation takes it (no new calibration)
-        app.tick()
+        # from now on every new simulation, here or in the compare's child, cannot start
+        real_sim, real_remote = loop_module.Simulation, loop_module.RemoteSimulation
+        monkeypatch.setattr(loop_module, "Simulation", lambda run, **kw: real_sim(unbuildable(run), **kw))
+
+        class BrokenChild(real_remote):
+            def __init__(self, run, **kw):
+                super().__init__(unbuildable(run), **kw)
+
+        monkeypatch.setattr(loop_module, "RemoteSimulation", BrokenChild)
         sim, n = app.sim, app.sim.tick_count
         app.request("reset")
         app.tick()

@@ -17,7 +17,7 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:  # run from a checkout without installing the package
     sys.path.insert(0, str(ROOT))
 
-from _util import free_port, wait_until  # noqa: E402
+from _util import free_port, unbuildable, wait_until  # noqa: E402
 
 from avs_viz.config import MODES, LiveSetting, RunConfig  # noqa: E402
 from avs_viz.viz.app import DemoApp  # noqa: E402
@@ -467,40 +467,26 @@ def test_a_child_that_does_not_answer_is_given_up_not_waited_for():
         os.kill(pid, 0)
 
 
-def _failing_seed() -> int:
-    """A seed whose calibration fails at 3 px pixel noise (RectificationError), found here."""
-    from avs_viz.errors import RectificationError
-    from avs_viz.sim import Simulation
-
-    for seed in range(20):
-        try:
-            Simulation(RunConfig(seed=seed).with_(vision="geometric", noise_px=3.0, mode="conventional"))
-        except RectificationError:
-            return seed
-    pytest.skip("no seed below 20 fails its calibration at 3 px: nothing to refuse")
-
-
 def test_a_child_whose_simulation_cannot_start_is_refused_with_its_message(monkeypatch):
-    from avs_viz.errors import RectificationError
+    from avs_viz.errors import AVSError
     from avs_viz.sim import Simulation
     from avs_viz.viz import loop as loop_module
     from avs_viz.viz.remote import RemoteSimulation
 
-    seed = _failing_seed()
-    bad = RunConfig(seed=seed).with_(vision="geometric", noise_px=3.0, mode="conventional")
-    with pytest.raises(RectificationError) as here:
+    bad = unbuildable(RunConfig().with_(vision="geometric", mode="conventional"))
+    with pytest.raises(AVSError) as here:
         Simulation(bad)
     child = RemoteSimulation(bad)
-    with pytest.raises(RectificationError) as there:  # the child's error, as it is raised in this process
+    with pytest.raises(AVSError) as there:  # the child's error, as it is raised in this process
         child.wait_ready()
-    assert str(there.value) == str(here.value) and not child.alive
+    assert type(there.value) is type(here.value) and str(there.value) == str(here.value) and not child.alive
 
-    class NoisyChild(RemoteSimulation):  # only the child's run is the one that cannot calibrate
+    class BrokenChild(RemoteSimulation):  # only the child's run is the one that cannot start
         def __init__(self, run, **kw):
-            super().__init__(run.with_(noise_px=3.0), **kw)
+            super().__init__(unbuildable(run), **kw)
 
-    monkeypatch.setattr(loop_module, "RemoteSimulation", NoisyChild)
-    loop = loop_module.ControlLoop(RunConfig(seed=seed).with_(vision="geometric")).start(thread=False)
+    monkeypatch.setattr(loop_module, "RemoteSimulation", BrokenChild)
+    loop = loop_module.ControlLoop(RunConfig().with_(vision="geometric")).start(thread=False)
     try:
         loop.tick()
         sim = loop.sim

@@ -502,7 +502,7 @@ class ControlLoop:
 
     def _build(self, run: RunConfig, compare: str | None) -> tuple[Simulation, Simulation | None]:
         """New simulation(s) from ``run``: the main one and, with ``compare``, one in that mode.
-        Raises (``AVSError`` e.g. when the calibration fails) before anything is replaced."""
+        Raises (``AVSError``: a set-up that cannot start) before anything is replaced."""
         # with a compared arm the two simulations tick side by side (the compared one in a child
         # process, or on a worker thread in process); each draws its cameras one after the other
         # (a second camera thread each would contend for the two cores)

@@ -13,7 +13,7 @@ the :class:`~avs_viz.sim.TickRecord`, joint values, the target's position, count
 
 Every receive has a timeout; the child ends when told, when the parent's end of the pipe
 closes (the parent died), or is terminated by :meth:`RemoteSimulation.close`. The child's
-own errors (:class:`~avs_viz.errors.AVSError`: a calibration that fails, a refused setting,
+own errors (:class:`~avs_viz.errors.AVSError`: a set-up that cannot start, a refused setting,
 a target that left the images) come back as that error; anything else (the child died,
 did not answer, raised something unexpected) is :class:`CompareProcessError`.
 """
@@ -30,7 +30,7 @@ import numpy as np
 from ..config import RunConfig
 from ..errors import AVSError
 
-START_TIMEOUT_S = 120.0  # [s] the child imports the package, builds and calibrates its simulation
+START_TIMEOUT_S = 120.0  # [s] the child imports the package and builds its simulation
 TICK_TIMEOUT_S = 10.0  # [s] one tick or one settings change
 
 
@@ -125,7 +125,7 @@ class RemoteSimulation:
         start_timeout_s: how long the child may take to start.
 
     The constructor only starts the process; :meth:`wait_ready` waits for the child's
-    simulation (raising its ``AVSError``, e.g. a calibration failure, or
+    simulation (raising its ``AVSError``, e.g. a set-up that cannot start, or
     :class:`CompareProcessError`) so the parent can build its own simulation meanwhile.
     """
 
