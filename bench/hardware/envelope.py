@@ -31,6 +31,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--speeds", nargs="+", type=float, default=[300.0, 900.0])
     p.add_argument("--seeds", type=int, default=5)
+    p.add_argument("--noises", nargs="+", type=float, default=list(NOISES), help="pixel noise levels [px]")
     p.add_argument("--duration", type=float, default=20.0)
     p.add_argument("--set", nargs="*", default=[])
     p.add_argument("--workers", type=int, default=2)
@@ -41,7 +42,7 @@ def main(argv=None) -> int:
     T = 1.0 / 30.0
     jobs = []
     for s, noise, lag, untold, mode, seed in itertools.product(
-        a.speeds, NOISES, LAGS_MS, UNTOLD_MS, ("extended", "conventional"), range(a.seeds)
+        a.speeds, a.noises, LAGS_MS, UNTOLD_MS, ("extended", "conventional"), range(a.seeds)
     ):
         ch = {
             "vision": "geometric",
@@ -76,7 +77,7 @@ def main(argv=None) -> int:
         )
         print("| noise px | lag ms | untold ms | extended | conventional | ratio | max ext / conv | lost |")
         print("| --- | --- | --- | --- | --- | --- | --- | --- |")
-        for noise, lag, untold in itertools.product(NOISES, LAGS_MS, UNTOLD_MS):
+        for noise, lag, untold in itertools.product(a.noises, LAGS_MS, UNTOLD_MS):
             cell = [r for r in res if (r["speed"], r["noise"], r["lag"], r["untold"]) == (s, noise, lag, untold)]
             ext = {r["seed"]: r for r in cell if r["mode"] == "extended"}
             conv = {r["seed"]: r for r in cell if r["mode"] == "conventional"}
