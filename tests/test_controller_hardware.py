@@ -42,7 +42,7 @@ def test_on_an_ideal_drive_the_identified_pipeline_is_the_told_one():
 @pytest.mark.parametrize("speed", [300.0, 1200.0])
 def test_extended_beats_conventional_on_the_paper_plant(speed):
     """Paper plant, finite-acceleration reversals (5 m/s^2): extended's mean error is well below
-    conventional's and its peak no larger (seed 0; Table-1 figures in bench/hardware/NOTES.md)."""
+    conventional's and its peak no larger (seed 0; Table-1 figures in docs/controller_hardware.md)."""
     _, ext = _run(**plant_preset("paper"), speed_mm_s=speed, mode="extended", duration=10.0)
     _, conv = _run(**plant_preset("paper"), speed_mm_s=speed, mode="conventional", duration=10.0)
     assert not ext.lost and not conv.lost
