@@ -149,6 +149,7 @@ def run_sweep(
     ]
     run = config_from_settings(dict(settings, seed=first))
     table = summarise(results, speeds)
+    hw = next((r for _, _, r in results if r.get("plant") is not None), {})
     doc = {
         "settings": {
             "vision": run.world.vision,
@@ -156,6 +157,8 @@ def run_sweep(
             "duration_s": run.duration,
             "latency_ticks": run.controller.latency_ticks,
             "noise_px": run.world.pixel_noise,
+            # the hardware the world simulated, as each run's summary names it (the same for every run)
+            **{k: hw.get(k) for k in HARDWARE_KEYS},
             "seeds": seeds,
             "first_seed": first,
             "workers": res.workers,
@@ -163,6 +166,7 @@ def run_sweep(
         "wall_s": wall,
         "runs_computed": res.computed,
         "runs_reused": res.skipped,
+        "runs_run_s": float(sum(r.get("wall_s") or 0.0 for _, _, r in results)),  # each run's own wall time, summed
         "table": table,
         "paper": {
             str(k): {"px_s": PAPER_PX_S[k], "proposed": v[0], "conventional": v[1]} for k, v in PAPER_TABLE1.items()
@@ -215,6 +219,40 @@ def _cell(row) -> str:
     return s
 
 
+#: the run summary's keys of the simulated hardware (docs/hardware.md), carried into the table's settings
+HARDWARE_KEYS = (
+    "plant",
+    "servo_lag_ms",
+    "accel_limit",
+    "plant_delay_ms",
+    "exposure_ms",
+    "distortion_k1",
+    "target_accel",
+    "frame_drop",
+)
+
+
+def _hardware(st: dict) -> str:
+    """The plant in words, e.g. ``plant paper (servo lag 16 ms, ...)``; "" for runs that predate the keys."""
+    if st.get("plant") is None:
+        return ""
+    ideal = st["servo_lag_ms"] == 0 and st["accel_limit"] is None and st["exposure_ms"] == 0
+    ideal = ideal and st["distortion_k1"] == 0 and st["target_accel"] is None and st["frame_drop"] == 0
+    if ideal and abs(st["plant_delay_ms"] - 1e3 * st["latency_ticks"] / 30.0) < 1e-6:
+        return "ideal plant, "
+    inf = "none"
+    parts = [
+        f"servo lag {st['servo_lag_ms']:g} ms",
+        f"acceleration limit {inf if st['accel_limit'] is None else format(st['accel_limit'], 'g') + ' rad/s^2'}",
+        f"true delay {st['plant_delay_ms']:.1f} ms",
+        f"exposure {st['exposure_ms']:.1f} ms",
+        f"distortion k1 {st['distortion_k1']:g}",
+        f"reversals {'instant' if st['target_accel'] is None else format(st['target_accel'], 'g') + ' m/s^2'}",
+        f"frame drops {st['frame_drop']:g}",
+    ]
+    return f"plant {st['plant']} ({', '.join(parts)}), "
+
+
 def markdown(doc: dict) -> str:
     st, table = doc["settings"], doc["table"]
     lines = [
@@ -224,8 +262,14 @@ def markdown(doc: dict) -> str:
         "(max: the largest error of any of them); "
         f"{st['vision']} vision, {st['path']} path, {st['duration_s']:g} s per run, "
         f"latency {st['latency_ticks']} tick, "
-        f"pixel noise {st['noise_px']:g} px. Sweep wall time {doc['wall_s']:.1f} s on {st['workers']} workers"
-        + (f" ({doc['runs_reused']} of the runs done before, in runs.jsonl)." if doc.get("runs_reused") else "."),
+        + _hardware(st)
+        + f"pixel noise {st['noise_px']:g} px. "
+        + (
+            f"Every run was done before (runs.jsonl); their own wall times sum to {doc['runs_run_s']:.0f} s."
+            if doc.get("runs_reused") and not doc.get("runs_computed")
+            else f"Sweep wall time {doc['wall_s']:.1f} s on {st['workers']} workers"
+            + (f" ({doc['runs_reused']} of the runs done before, in runs.jsonl)." if doc.get("runs_reused") else ".")
+        ),
         "",
         "| speed mm/s | px/s (paper) | paper: proposed | paper: conventional | "
         + " | ".join(table[c.key]["label"] for c in CONTROLLERS)

@@ -16,7 +16,8 @@ figure, the bound and whether it is met; it runs nothing itself.
   conventional, on the same seed, does not. Writes ``DIR/cells.md`` (every cell) and
   ``DIR/envelope-ratio.png`` (the ratio as a heat-map, coloured about 1).
 - ``--ideal``: the ideal-plant Table 1 is no worse than at git revision ``REV`` at any speed
-  by more than the larger of 0.05 px and 5 %, controller by controller.
+  by more than the larger of 0.05 px and 5 %, controller by controller, paired by run (the
+  seeds that ran and did not fail both then and now), and no cell has more failed runs.
 
 Exit status: 0 when every goal checked is met, 1 when one is not, 2 on bad input.
 """
@@ -182,34 +183,52 @@ def _heatmap(ratio: dict, out: Path, n_seeds: int) -> None:
     plt.close(fig)
 
 
-def ideal(path: Path, before: str) -> bool:
-    new = _load_table(path)
-    f = (path / "table1.json") if path.is_dir() else path
+def _git_text(rev: str, f: Path) -> str:
     rel = subprocess.run(
         ["git", "ls-files", "--full-name", str(f)], capture_output=True, text=True, check=False
     ).stdout.strip()
-    show = subprocess.run(["git", "show", f"{before}:{rel}"], capture_output=True, text=True, check=False)
+    show = subprocess.run(["git", "show", f"{rev}:{rel}"], capture_output=True, text=True, check=False)
     if show.returncode != 0 or not rel:
-        _fail(f"cannot read {f} at {before}: {show.stderr.strip() or 'not tracked'}")
-    old = json.loads(show.stdout)
-    print(f"## The ideal Table 1 ({path}) against {before}\n")
-    print("| controller | speed | before | now | change | within max(0.05 px, 5 %) |")
-    print("| --- | ---: | ---: | ---: | ---: | --- |")
+        _fail(f"cannot read {f} at {rev}: {show.stderr.strip() or 'not tracked'}")
+    return show.stdout
+
+
+def ideal(path: Path, before: str) -> bool:
+    """Paired by run: a cell's mean over the seeds that ran (and did not fail) both before and now."""
+    import tempfile
+
+    from avs_viz.study import load_study
+
+    if not path.is_dir():
+        _fail(f"--ideal wants the sweep's folder (with study.toml and runs.jsonl), got {path}")
+    study = load_study(path / "study.toml")
+    where = {r.key: (dict(r.cell).get("variant"), dict(r.cell)["speed"], r.seed) for r in study.runs}
+    now = read_rows(path)
+    with tempfile.TemporaryDirectory() as tmp:
+        (Path(tmp) / "runs.jsonl").write_text(_git_text(before, path / "runs.jsonl"))
+        old = read_rows(tmp)
+    cells: dict[tuple, list] = defaultdict(list)
+    for key, (variant, speed, seed) in where.items():
+        if key in now and key in old:
+            cells[(variant, speed)].append((seed, old[key], now[key]))
+    print(f"## The ideal Table 1 ({path}) against {before}, paired by run\n")
+    print("| controller | speed | seeds | before | now | change | failed before / now | within max(0.05 px, 5 %) |")
+    print("| --- | ---: | ---: | ---: | ---: | ---: | --- | --- |")
     ok_all = True
-    for ctrl in old["table"]:
-        if ctrl not in new["table"]:
-            continue
-        for speed in PAPER_TABLE1:
-            a, b = _row(old, ctrl, speed), _row(new, ctrl, speed)
-            if a["mean"] is None:
-                continue
-            ok = b["mean"] is not None and b["failed"] <= a["failed"]
-            ok = ok and b["mean"] - a["mean"] <= max(0.05, 0.05 * a["mean"])
+    variants = list(study.variants) or [None]
+    for variant in variants:
+        for speed in sorted({sp for v, sp in cells if v == variant}):
+            trio = cells[(variant, speed)]
+            f_old = sum(o["failed"] for _, o, _ in trio)
+            f_new = sum(n["failed"] for _, _, n in trio)
+            both = [(o["mean_error_px"], n["mean_error_px"]) for _, o, n in trio if not o["failed"] and not n["failed"]]
+            a = float(np.mean([o for o, _ in both])) if both else None
+            b = float(np.mean([n for _, n in both])) if both else None
+            ok = f_new <= f_old and (a is None or b - a <= max(0.05, 0.05 * a))
             ok_all &= ok
-            change = None if b["mean"] is None else b["mean"] - a["mean"]
             print(
-                f"| {ctrl} | {speed} | {a['mean']:.2f} | {_fmt(b['mean'])} | "
-                f"{'n/a' if change is None else f'{change:+.2f}'} | {'yes' if ok else '**no**'} |"
+                f"| {variant} | {speed:g} | {len(both)} | {_fmt(a)} | {_fmt(b)} | "
+                f"{'n/a' if a is None else f'{b - a:+.2f}'} | {f_old} / {f_new} | {'yes' if ok else '**no**'} |"
             )
     print(f"\nall met: {'yes' if ok_all else 'no'}\n")
     return ok_all
