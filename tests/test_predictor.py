@@ -91,7 +91,7 @@ def test_fir_remaining_and_gap_fill():
     m.observe(np.zeros(1), 0.0)
     m.commanded(np.ones(1))
     m.observe(np.zeros(1), 3 * T)  # two lost image pairs: the drive held the command
-    assert [float(u[0]) for u in m._u] == [1.0, 1.0, 1.0, 0.0]
+    assert m._U[0].tolist() == [1.0, 1.0, 1.0, 0.0]  # the commands in flight of joint 0, newest first
     assert m.n_fits == 0
     with pytest.raises(ConfigError):
         DriveModel(1, T, lags=1, told_ticks=1, forget=1.0, prior=0.01)

@@ -34,7 +34,6 @@ The told pipeline (``b = b_0``) gives ``Delta theta_ahead = T sum(pending)`` and
 from __future__ import annotations
 
 import math
-from collections import deque
 
 import numpy as np
 
@@ -100,7 +99,7 @@ class DriveModel:
         """Forget the data: back to the told pipeline, no commands in flight."""
         self._A = np.zeros((self.M, self.M))  # sum lambda^(K-k) Phi_k^T Phi_k
         self._c = np.zeros(self.M)  # sum lambda^(K-k) Phi_k^T y_k
-        self._u: deque[np.ndarray] = deque([np.zeros(self.n)] * self.M, maxlen=self.M)  # u_{k-1} first
+        self._U = np.zeros((self.n, self.M))  # (n, M): the commands in flight, u_{k-1} in column 0
         self._theta: np.ndarray | None = None
         self._t: float | None = None
         self.b = self.b0.copy()
@@ -127,7 +126,7 @@ class DriveModel:
         if self._theta is not None and self._t is not None:
             ticks = int(round((t - self._t) / self.dt))
             if ticks == 1:
-                Phi = np.column_stack(self._u)  # (n, M): joint j's regressors u_{k-1..k-M, j}
+                Phi = self._U  # (n, M): joint j's regressors u_{k-1..k-M, j}
                 y = (theta - self._theta) / self.dt  # (n,) [rad/s]
                 if np.isfinite(Phi).all() and np.isfinite(y).all():
                     lam = self.forget
@@ -137,18 +136,24 @@ class DriveModel:
                     self.n_fits += 1
             else:
                 for _ in range(min(max(ticks - 1, 0), self.M)):
-                    self._u.appendleft(self._u[0].copy())
+                    self._push(self._U[:, 0])
         self._theta, self._t = theta.copy(), float(t)
 
     def commanded(self, u: np.ndarray) -> None:
         """The command sent this tick (n,) [rad/s]: the newest in flight."""
-        self._u.appendleft(np.array(u, dtype=float))
+        self._push(np.asarray(u, dtype=float))
+
+    def _push(self, u: np.ndarray) -> None:
+        """``u`` becomes the newest command in flight; the oldest falls out."""
+        U = self._U
+        U[:, 1:] = U[:, :-1].copy()
+        U[:, 0] = u
 
     def ahead(self) -> tuple[np.ndarray, float]:
         """``(Delta theta_ahead (n,) [rad], H [s])``: the joint motion still to come from the
         commands in flight and the mean delay of the next command's effect (module docstring)."""
         R = fir_remaining(self.b)  # (M,)
-        U = np.column_stack(self._u)  # (n, M)
+        U = self._U  # (n, M)
         return self.dt * (U @ R), max(self.mean_delay_s, 0.0)
 
     @staticmethod
