@@ -58,6 +58,24 @@ def test_sweep_resumes_and_grows(tmp_path):
     assert f"{n} of the runs done before" in (tmp_path / "table1.md").read_text()
     doc_file = json.loads((tmp_path / "table1.json").read_text(), parse_constant=lambda c: 1 / 0)
     assert doc_file["paper"]["900"]["conventional"] is None
+    assert doc_file["settings"]["plant"] == "ideal" and "ideal plant" in (tmp_path / "table1.md").read_text()
+    again = run_sweep(base, tmp_path, seeds=1, jobs=1, speeds=(150, 900))  # every run done before: no wall time
+    assert "Every run was done before" in (tmp_path / "table1.md").read_text()
+
+
+def test_the_table_names_the_simulated_hardware(tmp_path):
+    doc = run_sweep(
+        {"vision": "geometric", "duration": 1.5, "plant": "paper", "servo_lag": 30},
+        tmp_path,
+        seeds=1,
+        jobs=1,
+        speeds=(300,),
+    )
+    st_ = doc["settings"]
+    assert (st_["plant"], st_["servo_lag_ms"], st_["accel_limit"], st_["target_accel"]) == ("paper", 30.0, 7.5, 5.0)
+    assert st_["plant_delay_ms"] == pytest.approx(50.0) and st_["exposure_ms"] == pytest.approx(1e3 / 60)
+    text = (tmp_path / "table1.md").read_text()
+    assert "plant paper (servo lag 30 ms, acceleration limit 7.5 rad/s^2, true delay 50.0 ms" in text
 
 
 def test_sweep_from_the_command_line_resumes(tmp_path):
