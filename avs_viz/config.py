@@ -95,7 +95,7 @@ class ControllerConfig:
             FIR model from the commands to the joint increments it reads) and predict across
             the latency with it, in every mode; ``False``: the told pipeline (each command
             moves the joints ``latency_ticks`` later, exactly).
-        drive_lags: length of that impulse response [ticks] (more than ``latency_ticks``).
+        drive_lags: length of that impulse response [ticks]; at least ``latency_ticks + 1`` are used.
         drive_forget: its forgetting factor per tick, ``0 < drive_forget <= 1``.
         drive_prior: weight [(rad/s)^2] of the told pipeline as the identification's prior.
         ff_model: the target-motion filter of extended mode: ``"imm"`` (constant velocity and
@@ -191,8 +191,8 @@ class ControllerConfig:
         _check(self.dt > 0, f"dt must be positive, got {self.dt}")
         _check(isinstance(self.drive_id, bool), f"drive_id must be true or false, got {self.drive_id!r}")
         _check(
-            isinstance(self.drive_lags, int) and self.latency_ticks + 1 <= self.drive_lags <= 60,
-            f"drive_lags must be a whole number from latency_ticks + 1 to 60, got {self.drive_lags!r}",
+            isinstance(self.drive_lags, int) and 1 <= self.drive_lags <= 60,
+            f"drive_lags must be a whole number from 1 to 60, got {self.drive_lags!r}",
         )
         _check(0 < self.drive_forget <= 1, f"drive_forget must be in (0, 1], got {self.drive_forget}")
         _check(self.drive_prior > 0, f"drive_prior must be positive, got {self.drive_prior}")

@@ -56,3 +56,18 @@ def test_the_previous_controller_is_a_setting_away():
     _, old = _run(**plant_preset("paper"), speed_mm_s=1200.0, drive_id=False, ff_model="cv", duration=10.0)
     _, new = _run(**plant_preset("paper"), speed_mm_s=1200.0, duration=10.0)
     assert new.mean_error_px < 0.6 * old.mean_error_px
+
+
+def test_a_long_told_latency_gets_a_drive_model_long_enough():
+    """--latency up to 30 ticks is accepted as before the drive model; a live change past the
+    model's length builds a longer one from the told pipeline."""
+    sim = Simulation(RunConfig(duration=2.0).with_(vision="geometric", latency_ticks=20))
+    assert sim.controller.drive.M == 21
+    for _ in range(50):
+        sim.tick()
+    sim.apply(latency_ticks=25)
+    assert sim.controller.drive.M == 26 and sim.controller.drive.b0.argmax() == 25
+    sim.apply(latency_ticks=1)  # back within the model: its prior moves, its length stays
+    assert sim.controller.drive.M == 26 and sim.controller.drive.b0.argmax() == 1
+    for _ in range(10):
+        sim.tick()

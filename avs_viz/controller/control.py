@@ -119,10 +119,14 @@ class AVSController:
             self.filter = TargetMotionFilter(
                 self.m, config.dt, config.ff_meas_noise_px, config.ff_accel_px_s2, config.ff_maneuver_gate
             )
-        self.drive = DriveModel(
-            self.n, config.dt, config.drive_lags, config.latency_ticks, config.drive_forget, config.drive_prior
-        )
+        self.drive = self._make_drive(config)
         self._restart()
+
+    def _make_drive(self, c: ControllerConfig) -> DriveModel:
+        """The drive model of ``c``: ``drive_lags`` ticks, at least one more than the told latency."""
+        return DriveModel(
+            self.n, c.dt, max(c.drive_lags, c.latency_ticks + 1), c.latency_ticks, c.drive_forget, c.drive_prior
+        )
 
     # ------------------------------------------------------------------ set-up
     @property
@@ -230,7 +234,9 @@ class AVSController:
             self.estimator.rho = new.rho
         if isinstance(self.estimator, (BroydenJacobian, DynamicBroyden)):
             self.estimator.alpha = new.broyden_alpha
-        if n_lat != self.drive.b0.argmax():
+        if n_lat + 1 > self.drive.M:  # the told latency outgrew the model: a longer one, from the told pipeline
+            self.drive = self._make_drive(new)
+        elif n_lat != self.drive.b0.argmax():
             self.drive.set_told(n_lat)
         if n_lat != len(self._pending):
             # keep the newest commands in flight, as the pipeline outside does
