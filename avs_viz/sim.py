@@ -245,6 +245,7 @@ class Simulation:
         self.calibration_error = ""  # why the last calibration failed ("" if none did)
         self.uncalibrated_ticks = 0
         self._calibration_views_used = 0
+        self._explore_views = 1  # views up to the end of exploration (kept when the list is full)
         self._awaiting_calibration = False  # extended requested, running conventional meanwhile
         self.jacobian_every = jacobian_every
         self.tick_count = 0
@@ -348,8 +349,10 @@ class Simulation:
         views = self.calibration_views
         if ctrl.phase == "explore" or explored or self._awaiting_calibration:
             views.append(self.vision.calibration_points(self._calibration_rng))
+            if explored:
+                self._explore_views = len(views)  # the start pose's and the exploration's (drops skip some)
             if len(views) > self.CALIBRATION_MAX_VIEWS:
-                del views[self.exploration_ticks + 1]  # keep the exploration's views
+                del views[self._explore_views]  # keep the exploration's views, drop the oldest after them
         if explored and ctrl.config.mode == "extended":
             if self.calibrate():
                 return ""
