@@ -59,3 +59,49 @@ def test_close_ends_the_thread_even_with_an_item_waiting():
     gate.set()
     w.close()
     assert not w._thread.is_alive()
+
+
+def test_a_replaced_frame_keeps_the_updates_the_newer_one_leaves_out():
+    import numpy as np
+
+    from avs_viz.viz.scene import SceneFrame
+
+    q = np.zeros(7)
+    older = SceneFrame(q=q, q2=np.ones(7), target=np.zeros(3), trail=np.zeros((4, 3)), cams=None, lost=False)
+    newer = SceneFrame(q=q + 1, q2=None, target=np.ones(3), trail=None, cams=np.zeros((2, 3)), lost=True)
+    m = SceneFrame.after(older, newer)
+    assert m.q2 is older.q2 and m.trail is older.trail  # kept
+    assert m.q is newer.q and m.target is newer.target and m.cams is newer.cams and m.lost  # the newer state
+
+    drawn, gate, started = [], threading.Event(), threading.Event()
+
+    def draw(item):
+        if item == "busy":
+            started.set()
+            assert gate.wait(5.0)
+        drawn.append(item)
+
+    w = LatestWorker(draw, name="test-latest", merge=lambda a, b: f"{a}+{b}")
+    try:
+        w.post("busy")
+        assert started.wait(5.0)
+        w.post("a")
+        w.post("b")  # merged with the waiting "a"
+        gate.set()
+        w.wait_idle()
+        assert drawn == ["busy", "a+b"]
+    finally:
+        w.close()
+
+
+def test_an_error_left_at_close_is_printed(capsys):
+    w = LatestWorker(lambda item: 1 / 0, name="test-latest")
+    w.post(1)
+    import time
+
+    for _ in range(200):  # until the drawing has failed
+        if w._error is not None:
+            break
+        time.sleep(0.01)
+    w.close()
+    assert "ZeroDivisionError" in capsys.readouterr().err

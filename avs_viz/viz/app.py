@@ -41,8 +41,9 @@ class LatestWorker:
     :meth:`wait_idle` (never swallowed); the worker goes on with later items.
     """
 
-    def __init__(self, fn, name: str):
+    def __init__(self, fn, name: str, merge=None):
         self._fn = fn
+        self._merge = merge  # merge(waiting, newer) -> the item to draw; None: the newer alone
         self._cond = threading.Condition()
         self._item: Any = None
         self._has_item = self._busy = self._closed = False
@@ -58,6 +59,8 @@ class LatestWorker:
     def post(self, item) -> None:
         with self._cond:
             self._raise()
+            if self._has_item and self._merge is not None:
+                item = self._merge(self._item, item)
             self._item, self._has_item = item, True
             self._cond.notify_all()
 
@@ -69,10 +72,14 @@ class LatestWorker:
             self._raise()
 
     def close(self) -> None:
+        """End the thread; an error not yet handed over is printed, not dropped."""
         with self._cond:
             self._closed = True
             self._cond.notify_all()
         self._thread.join()
+        if self._error is not None:
+            e, self._error = self._error, None
+            print(f"{self._thread.name}: {type(e).__name__}: {e}", file=sys.stderr)
 
     def _run(self) -> None:
         while True:
@@ -84,9 +91,9 @@ class LatestWorker:
                 item, self._item, self._has_item, self._busy = self._item, None, False, True
             try:
                 self._fn(item)
-            except BaseException as e:  # handed to the posting thread
+            except BaseException as e:  # handed to the posting thread (the first, if several)
                 with self._cond:
-                    self._error = e
+                    self._error = self._error or e
             finally:
                 with self._cond:
                     self._busy = False
@@ -157,7 +164,7 @@ class DemoApp(ControlLoop):
             self.server = None
             raise
         self._image_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="avs-viz-images")
-        self._scene_worker = LatestWorker(self._draw_scene, name="avs-viz-scene")
+        self._scene_worker = LatestWorker(self._draw_scene, name="avs-viz-scene", merge=SceneFrame.after)
 
     def _view_close(self) -> None:
         if self._scene_worker is not None:

@@ -12,7 +12,7 @@ from __future__ import annotations
 import copy
 import functools
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import cv2
 import numpy as np
@@ -206,6 +206,16 @@ class SceneFrame:
     trail: np.ndarray | None  # (k, 3) [m] the target's recent positions; None: leave the trail
     cams: np.ndarray | None  # (2, 3) [m] the cameras' centres for the rays; None: no rays
     lost: bool  # the target is not tracked (red rays)
+
+    @staticmethod
+    def after(older: SceneFrame, newer: SceneFrame) -> SceneFrame:
+        """``newer``, with what it leaves as it is (the compared arm, the trail) taken from
+        ``older``: a frame replaced before it was drawn loses none of its updates."""
+        return replace(
+            newer,
+            q2=older.q2 if newer.q2 is None else newer.q2,
+            trail=older.trail if newer.trail is None else newer.trail,
+        )
 
 
 class Scene:
