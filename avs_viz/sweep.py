@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import TABLE1_SPEEDS, RunConfig
+from .config import TABLE1_SPEEDS, ControllerConfig, RunConfig
 from .errors import ConfigError
 from .jsonout import dumps
 
@@ -238,7 +238,7 @@ def _hardware(st: dict) -> str:
         return ""
     ideal = st["servo_lag_ms"] == 0 and st["accel_limit"] is None and st["exposure_ms"] == 0
     ideal = ideal and st["distortion_k1"] == 0 and st["target_accel"] is None and st["frame_drop"] == 0
-    if ideal and abs(st["plant_delay_ms"] - 1e3 * st["latency_ticks"] / 30.0) < 1e-6:
+    if ideal and abs(st["plant_delay_ms"] - 1e3 * st["latency_ticks"] * ControllerConfig().dt) < 1e-6:
         return "ideal plant, "
     inf = "none"
     parts = [

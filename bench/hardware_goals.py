@@ -33,10 +33,13 @@ from pathlib import Path
 
 import numpy as np
 
+from avs_viz.config import ControllerConfig
+from avs_viz.errors import AVSError
 from avs_viz.study import read_rows
 from avs_viz.sweep import PAPER_TABLE1
 
 EXTENDED, CONVENTIONAL = "projective12", "conventional"
+DT = ControllerConfig().dt  # [s] the control period (the runs' summaries do not carry it)
 
 
 def _fail(msg: str):
@@ -91,7 +94,8 @@ def table1_paper(path: Path) -> bool:
 
 
 def _untold(row: dict) -> float:
-    return round(row["plant_delay_ms"] - 1e3 * row["latency"] / 30.0, 1) + 0.0  # + 0.0: no "-0"
+    """The delay the controller was not told [ms]: the true one less its latency (ticks of 1/30 s)."""
+    return round(row["plant_delay_ms"] - 1e3 * row["latency"] * DT, 1) + 0.0  # + 0.0: no "-0"
 
 
 def envelope(path: Path) -> bool:
@@ -142,7 +146,8 @@ def envelope(path: Path) -> bool:
     for c, k in lost_pairs:
         print(f"  - noise {c[0]:g} px, lag {c[1]:g} ms, untold {c[2]:g} ms, {c[3]:g} mm/s, seed {k}")
     finite = np.array([v for v in ratio.values() if np.isfinite(v)])
-    print(f"- ratio ext/conv: median {np.median(finite):.2f}, worst {finite.max():.2f}")
+    if len(finite):
+        print(f"- ratio ext/conv: median {np.median(finite):.2f}, worst {finite.max():.2f}")
     print(f"- every cell: {path / 'cells.md'}; heat-map: {path / 'envelope-ratio.png'}")
     ok = not worse and not lost_pairs
     print(f"\nall met: {'yes' if ok else 'no'}\n")
@@ -161,7 +166,9 @@ def _heatmap(ratio: dict, out: Path, n_seeds: int) -> None:
     delays = sorted({c[2] for c in ratio})
     speeds = sorted({c[3] for c in ratio})
     ys = [(n, g) for n in noises for g in lags]
-    finite = np.array([v for v in ratio.values() if np.isfinite(v)])
+    finite = np.array([v for v in ratio.values() if np.isfinite(v) and v > 0])
+    if not len(finite):
+        return
     span = max(finite.max(), 1.0 / finite.min(), 1.1)  # a log scale symmetric about 1
     norm = LogNorm(vmin=1.0 / span, vmax=span)
     fig, axes = plt.subplots(1, len(speeds), figsize=(3.2 * len(speeds) + 1.2, 0.42 * len(ys) + 1.6), squeeze=False)
@@ -246,12 +253,17 @@ def main(argv=None) -> int:
     if not (a.table1_paper or a.envelope or a.ideal):
         p.error("give --table1-paper, --envelope or --ideal")
     ok = True
-    if a.table1_paper:
-        ok &= table1_paper(a.table1_paper)
-    if a.envelope:
-        ok &= envelope(a.envelope)
-    if a.ideal:
-        ok &= ideal(a.ideal, a.before)
+    try:
+        if a.table1_paper:
+            ok &= table1_paper(a.table1_paper)
+        if a.envelope:
+            ok &= envelope(a.envelope)
+        if a.ideal:
+            ok &= ideal(a.ideal, a.before)
+    except AVSError as e:
+        _fail(str(e))
+    except (KeyError, TypeError) as e:  # a table or row without the keys these goals read
+        _fail(f"the table or its rows lack what the goals read ({type(e).__name__}: {e}); made by an older version?")
     return 0 if ok else 1
 
 
