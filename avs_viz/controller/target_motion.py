@@ -103,7 +103,31 @@ class TargetMotionFilter:
         return self.velocity
 
 
-class AdaptiveTargetFilter:
+class _Kinematics:
+    """The state readout shared by the constant-acceleration filters: ``_x`` (m, 3) holds
+    position [px], velocity [px/s] and acceleration [px/s^2] per coordinate, ``n`` the
+    measurements folded in."""
+
+    _x: np.ndarray
+    n: int
+
+    @property
+    def x(self) -> np.ndarray:
+        """Per coordinate: position [px], velocity [px/s], acceleration [px/s^2], (m, 3) (a copy)."""
+        return self._x.copy()
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """The target's image velocity [px/s], (m,); zero until two measurements are in."""
+        return self._x[:, 1].copy() if self.n >= 2 else np.zeros(self._x.shape[0])
+
+    @property
+    def acceleration(self) -> np.ndarray:
+        """The target's image acceleration [px/s^2], (m,); zero until three measurements are in."""
+        return self._x[:, 2].copy() if self.n >= 3 else np.zeros(self._x.shape[0])
+
+
+class AdaptiveTargetFilter(_Kinematics):
     """Constant-acceleration Kalman filter per feature coordinate whose measurement noise adapts
     to the innovations it sees, on the accumulated target motion (as :class:`TargetMotionFilter`).
 
@@ -160,23 +184,8 @@ class AdaptiveTargetFilter:
         self.n = 0
 
     @property
-    def x(self) -> np.ndarray:
-        """Per coordinate: position [px], velocity [px/s], acceleration [px/s^2], (m, 3) (a copy)."""
-        return self._x.copy()
-
-    @property
     def P(self) -> np.ndarray:
         return self._P.copy()
-
-    @property
-    def velocity(self) -> np.ndarray:
-        """The target's image velocity [px/s], (m,); zero until two measurements are in."""
-        return self._x[:, 1].copy() if self.n >= 2 else np.zeros(self.m)
-
-    @property
-    def acceleration(self) -> np.ndarray:
-        """The target's image acceleration [px/s^2], (m,); zero until three measurements are in."""
-        return self._x[:, 2].copy() if self.n >= 3 else np.zeros(self.m)
 
     def update(self, dx_target: np.ndarray) -> np.ndarray:
         """Fold in one step's target motion ``dx'_ro`` (m,) [px]; returns the velocity [px/s]."""
@@ -206,7 +215,7 @@ class AdaptiveTargetFilter:
         return self.velocity
 
 
-class IMMTargetFilter:
+class IMMTargetFilter(_Kinematics):
     """Interacting multiple models (IMM), constant velocity and constant acceleration, per feature
     coordinate, on the accumulated target motion (as :class:`TargetMotionFilter`).
 
@@ -292,21 +301,6 @@ class IMMTargetFilter:
         self.R = np.full(self.m, self.R0)
         self._x = np.zeros((self.m, 3))
         self.n = 0
-
-    @property
-    def x(self) -> np.ndarray:
-        """Per coordinate: the combined position [px], velocity [px/s], acceleration [px/s^2], (m, 3)."""
-        return self._x.copy()
-
-    @property
-    def velocity(self) -> np.ndarray:
-        """The target's image velocity [px/s], (m,); zero until two measurements are in."""
-        return self._x[:, 1].copy() if self.n >= 2 else np.zeros(self.m)
-
-    @property
-    def acceleration(self) -> np.ndarray:
-        """The target's image acceleration [px/s^2], (m,); zero until three measurements are in."""
-        return self._x[:, 2].copy() if self.n >= 3 else np.zeros(self.m)
 
     def update(self, dx_target: np.ndarray) -> np.ndarray:
         """Fold in one step's target motion ``dx'_ro`` (m,) [px]; returns the velocity [px/s].
