@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import ast
-import json
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -22,6 +21,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from avs_viz.config import TABLE1_SPEEDS, RunConfig, plant_preset  # noqa: E402
+from avs_viz.jsonout import dumps  # noqa: E402
 
 
 def run_one(job: dict) -> dict:
@@ -88,7 +88,9 @@ def main(argv=None) -> int:
     if a.json:
         with open(a.json, "w") as f:
             for r in res:
-                f.write(json.dumps({k: v for k, v in r.items() if k != "changes"}) + "\n")
+                f.write(
+                    dumps({k: v for k, v in r.items() if k != "changes"}, indent=None) + "\n"
+                )  # strict: NaN is null
     print(
         f"{a.vision} vision, seeds 0-{a.seeds - 1}, {a.duration:g} s, settings {extra or 'default'}; "
         f"mean of means (max of max) px, lost runs; {time.perf_counter() - t0:.0f} s\n"
