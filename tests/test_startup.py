@@ -158,3 +158,26 @@ def test_render_vision_finds_the_marks_at_the_current_pose():
     start = sim.calibration_views[0][0]
     moved = max(np.abs(v[0] - start).max() for v in sim.calibration_views if len(v[0]) == len(start))
     assert moved > 3.0  # the views did move with the arm
+
+
+def test_a_full_view_list_keeps_the_exploration_views_also_with_lost_frames(monkeypatch):
+    """Waiting for a calibration past ``CALIBRATION_MAX_VIEWS`` views drops the oldest view
+    after the exploration's, never one of them, also when lost image pairs during exploration
+    gave fewer views than exploration ticks (seeded: seed 3 loses pairs while exploring)."""
+    monkeypatch.setattr(Simulation, "CALIBRATION_MAX_VIEWS", 60)
+    sim = Simulation(_geo(seed=3, noise_px=0.3, duration=4.0, frame_drop=0.2))
+    monkeypatch.setattr(
+        sim.controller, "calibrate_views", lambda views, **kw: (_ for _ in ()).throw(RectificationError("refused"))
+    )
+    gathered, real = [sim.calibration_views[0]], sim.vision.calibration_points
+    monkeypatch.setattr(sim.vision, "calibration_points", lambda *a: gathered.append(real(*a)) or gathered[-1])
+    n_explore = None
+    while len(gathered) < 150:
+        sim.tick()
+        if sim.controller.phase == "track" and n_explore is None:
+            n_explore = len(gathered)  # the start pose's view and the exploration's
+    dropped = sum(r.dropped for r in sim.records if r.phase == "explore")
+    assert dropped > 0 and n_explore < sim.exploration_ticks + 1  # some exploration ticks gave no view
+    want = gathered[:n_explore] + gathered[-(60 - n_explore) :]  # the exploration's, then the newest
+    assert len(sim.calibration_views) == 60
+    assert all(v is w for v, w in zip(sim.calibration_views, want))
