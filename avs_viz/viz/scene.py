@@ -349,10 +349,6 @@ class Scene:
             self.rays.points = np.stack([f.cams, np.repeat(f.target[None], 2, axis=0)], axis=1).astype(np.float32)
             self.rays.colors = _RAY_LOST_RGB if f.lost else _RAY_RGB
 
-    def update(self, sim, sim2, trail, rays: bool, lost: bool, draw_trail: bool, draw_ghost: bool = True) -> None:
-        """:meth:`draw` the :meth:`frame` of now, on this thread (call inside ``server.atomic()``)."""
-        self.draw(self.frame(sim, sim2, trail, rays, lost, draw_trail, draw_ghost))
-
     def show(self, compare: bool, rays: bool) -> None:
         """Show or hide the compared arm and the rays."""
         self.ghost.visible = compare

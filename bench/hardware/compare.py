@@ -39,6 +39,13 @@ def make_changes(plant: str, vision: str, speed: float, mode: str, seed: int, du
     return ch
 
 
+def write_rows(path, res) -> None:
+    """One strict JSON line per run (NaN as null), without the settings it was built from."""
+    with open(path, "w") as f:
+        for r in res:
+            f.write(dumps({k: v for k, v in r.items() if k != "changes"}, indent=None) + "\n")
+
+
 def run_jobs(jobs: list[dict], workers: int) -> list[dict]:
     if workers <= 1:
         return [run_one(j) for j in jobs]
@@ -86,11 +93,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     res = run_jobs(jobs, a.workers)
     if a.json:
-        with open(a.json, "w") as f:
-            for r in res:
-                f.write(
-                    dumps({k: v for k, v in r.items() if k != "changes"}, indent=None) + "\n"
-                )  # strict: NaN is null
+        write_rows(a.json, res)
     print(
         f"{a.vision} vision, seeds 0-{a.seeds - 1}, {a.duration:g} s, settings {extra or 'default'}; "
         f"mean of means (max of max) px, lost runs; {time.perf_counter() - t0:.0f} s\n"

@@ -19,9 +19,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from compare import parse_set, run_jobs  # noqa: E402
-
-from avs_viz.jsonout import dumps  # noqa: E402
+from compare import parse_set, run_jobs, write_rows  # noqa: E402
 
 NOISES = (0.0, 0.5, 1.0, 2.0)
 LAGS_MS = (0.0, 50.0, 100.0)
@@ -64,11 +62,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     res = run_jobs(jobs, a.workers)
     if a.json:
-        with open(a.json, "w") as f:
-            for r in res:
-                f.write(
-                    dumps({k: v for k, v in r.items() if k != "changes"}, indent=None) + "\n"
-                )  # strict: NaN is null
+        write_rows(a.json, res)
     print(
         f"envelope, geometric vision, seeds 0-{a.seeds - 1}, settings {extra or 'default'}; "
         f"{time.perf_counter() - t0:.0f} s"
