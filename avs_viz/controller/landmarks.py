@@ -7,11 +7,13 @@ a landmark mistracked this tick does not bend the VSTIF.
 
 A landmark that is not stationary after all (it moves slowly) passes that gate tick by
 tick, but its residual keeps pointing the same way. Each landmark's residual is averaged
-over the ticks (weight ``DRIFT_ALPHA`` for the newest); the one with the largest mean,
-above ``DRIFT_FLOOR_PX``, is judged by a fit without it (it also drags the fit, and so the
-others' residuals, along): it drifts this tick when its residual there is ``DRIFT_RATIO``
-times the others' median. A landmark judged drifting on 3 of the last ``DRIFT_WINDOW``
-ticks is rejected for good, unless that would give up more than a quarter of the landmarks.
+over the ticks (weight ``DRIFT_ALPHA`` for the newest); the one with the largest mean, above
+``DRIFT_FLOOR_PX`` and ``SUSPECT_RATIO`` times what white noise of its own running mean square
+would leave in the mean (a noisy landmark's residual turns, a drifter's does not), is judged
+by a fit without it (it also drags the fit, and so the others' residuals, along): it drifts
+this tick when its residual there is ``DRIFT_RATIO`` times the others' median. A landmark
+judged drifting on 3 of the last ``DRIFT_WINDOW`` ticks is rejected for good, unless that
+would give up more than a quarter of the landmarks.
 
 With fewer usable landmarks than the model needs the ``paper`` model (3) stands in; with
 fewer than 3 there is no fit.
@@ -74,6 +76,8 @@ class LandmarkQualifier:
     DRIFT_RATIO = 4.0
     #: running mean residual [rectified px] below which no landmark is suspected
     DRIFT_FLOOR_PX = 0.3
+    #: nor below this many times what white residual noise leaves in the running mean
+    SUSPECT_RATIO = 1.5
     #: ticks a drift judgement counts for (3 of them reject)
     DRIFT_WINDOW = 6
     #: drift judgements within the window that reject a landmark
@@ -83,6 +87,7 @@ class LandmarkQualifier:
         self.n = n_landmarks
         self.rejected = np.zeros(n_landmarks, dtype=bool)  # (L,) not stationary, for good
         self.resid_avg = np.zeros((n_landmarks, 3))  # (L, 3) running mean residual [rectified px]
+        self.resid_ms = np.zeros(n_landmarks)  # (L,) running mean square residual norm [rectified px^2]
         self.recent: deque[int] = deque(maxlen=self.DRIFT_WINDOW)  # the last judgements' drifters (-1: none)
 
     @property
@@ -135,7 +140,14 @@ class LandmarkQualifier:
         norms = np.sqrt((avg * avg).sum(axis=1))  # (n,)
         drifter = -1
         worst = _first_max(norms, kept)
-        if norms[worst] > self.DRIFT_FLOOR_PX and n_kept > min_lm + 1:
+        # a suspect's residual keeps its direction: its running mean stands out from what its
+        # own running mean square would leave of white noise (|mean|^2 ~ alpha/(2 - alpha) ms),
+        # not just from zero (under pixel noise every landmark's mean is of the noise's size)
+        ms = (1 - self.DRIFT_ALPHA) * self.resid_ms[idx] + self.DRIFT_ALPHA * (signed * signed).sum(axis=1)  # (n,)
+        self.resid_ms[idx] = ms
+        a = self.DRIFT_ALPHA
+        suspect2 = max(self.DRIFT_FLOOR_PX**2, self.SUSPECT_RATIO**2 * a / (2 - a) * ms[worst])
+        if norms[worst] ** 2 > suspect2 and n_kept > min_lm + 1:
             without = kept.copy()
             without[worst] = False
             try:
@@ -167,6 +179,7 @@ class LandmarkQualifier:
             self.rejected[newly] = True
             # the others' running residuals were measured against fits the drifter dragged
             self.resid_avg[:] = 0.0
+            self.resid_ms[:] = 0.0
             recent.clear()
 
 
