@@ -300,6 +300,7 @@ class IMMTargetFilter(_Kinematics):
         self.mu = np.full((2, self.m), 0.5)
         self.R = np.full(self.m, self.R0)
         self._x = np.zeros((self.m, 3))
+        self._surprise = np.zeros(self.m)  # (m,) the sign of last tick's held surprise, 0: none
         self.n = 0
 
     def update(self, dx_target: np.ndarray) -> np.ndarray:
@@ -322,7 +323,16 @@ class IMMTargetFilter(_Kinematics):
             x_own = np.einsum("jkl,jml->jmk", self.F, self._xj)[..., 0]  # (2, m)
             FPF = np.einsum("jk,jmkl,jl->jm", self.F[:, 0], self._Pj, self.F[:, 0])  # (2, m): H F P F^T H^T
             S_own = FPF + self.Q[:, None, 0, 0] + self.R[None]
-            restart = ((s[None] - x_own) ** 2 / S_own).min(0) > self.gate**2  # (m,)
+            y_own = s[None] - x_own  # (2, m)
+            surprise = (y_own**2 / S_own).min(0) > self.gate**2  # (m,)
+            # a surprise the tick before, the same way, confirms a step of velocity; a first one
+            # may be an outlier (a VSTIF of weak geometry): its step is held to the prediction
+            sign = np.sign(y_own[0])
+            restart = surprise & (self._surprise == sign)
+            held = surprise & ~restart
+            if held.any():
+                s = np.where(held, (self.mu * x_own).sum(0), s)
+            self._surprise = np.where(held, sign, 0.0)
         # mixing
         c = self.Pi.T @ self.mu  # (2, m): c_j
         w = self.Pi[:, :, None] * self.mu[:, None, :] / c[None, :, :]  # (i, j, m): mu_{i|j}
