@@ -89,6 +89,11 @@ class ControllerConfig:
         explore_step: joint step of the initial exploration [rad].
         explore_cycles: how often the exploration visits every joint (more averages the
             pixel noise out of the initial Jacobian).
+        explore_max_cycles, explore_rel_se: after ``explore_cycles`` the exploration goes on,
+            a cycle at a time with steps twice as long, each held for two ticks, while the
+            initial Jacobian's relative standard error exceeds ``explore_rel_se`` (the images
+            are noisy for the steps taken, or a lagging drive shortens them), up to
+            ``explore_max_cycles`` cycles in all.
         x_od: desired feature ``[x1, y1, x2, y2]`` [px]; ``None`` is the centre of both images.
         dt: control period T [s].
         drive_id: identify the joint drive online (``controller.predictor.DriveModel``: an
@@ -108,6 +113,11 @@ class ControllerConfig:
         ff_restart_gate: ``imm``: normalised innovation of its constant-velocity model above
             which both models restart from the last two measurements (an instant reversal).
         ff_imm_switch: ``imm``: probability per tick of a switch between its two models.
+        ff_fill: extended mode, a tick without a plausible VSTIF: the target-motion filter
+            measures the target's motion as the observed change less the self-motion the
+            Jacobian predicts, ``dx_o - J dtheta``, instead of skipping the tick; its path then
+            loses no motion, and the pixel noise of the tick's image still cancels in it.
+            ``False``: the filter skips such ticks (and drops its estimate after 15).
     """
 
     mode: str = "extended"
@@ -128,6 +138,8 @@ class ControllerConfig:
     landmark_gate_px: float = 1.5
     explore_step: float = 0.02
     explore_cycles: int = 2
+    explore_max_cycles: int = 8
+    explore_rel_se: float = 0.1
     x_od: tuple[float, float, float, float] | None = None
     dt: float = 1.0 / 30.0
     drive_id: bool = True
@@ -138,6 +150,7 @@ class ControllerConfig:
     ff_jerk_px_s3: float = 2000.0
     ff_restart_gate: float = 4.0
     ff_imm_switch: float = 0.02
+    ff_fill: bool = True
 
     def __post_init__(self):
         _check(self.mode in MODES, f"unknown mode {self.mode!r}; choose one of {', '.join(MODES)}")
@@ -159,6 +172,7 @@ class ControllerConfig:
             "ff_maneuver_gate",
             "landmark_gate_px",
             "explore_step",
+            "explore_rel_se",
             "dt",
             "drive_forget",
             "drive_prior",
@@ -188,6 +202,11 @@ class ControllerConfig:
             isinstance(self.explore_cycles, int) and 1 <= self.explore_cycles <= 10,
             f"explore_cycles must be a whole number from 1 to 10, got {self.explore_cycles!r}",
         )
+        _check(
+            isinstance(self.explore_max_cycles, int) and 1 <= self.explore_max_cycles <= 20,
+            f"explore_max_cycles must be a whole number from 1 to 20, got {self.explore_max_cycles!r}",
+        )
+        _check(self.explore_rel_se > 0, f"explore_rel_se must be positive, got {self.explore_rel_se}")
         _check(self.dt > 0, f"dt must be positive, got {self.dt}")
         _check(isinstance(self.drive_id, bool), f"drive_id must be true or false, got {self.drive_id!r}")
         _check(
@@ -200,6 +219,7 @@ class ControllerConfig:
         _check(self.ff_jerk_px_s3 > 0, f"ff_jerk_px_s3 must be positive, got {self.ff_jerk_px_s3}")
         _check(self.ff_restart_gate > 0, f"ff_restart_gate must be positive, got {self.ff_restart_gate}")
         _check(0 < self.ff_imm_switch < 0.5, f"ff_imm_switch must be in (0, 0.5), got {self.ff_imm_switch}")
+        _check(isinstance(self.ff_fill, bool), f"ff_fill must be true or false, got {self.ff_fill!r}")
         if self.x_od is not None:
             _check(
                 len(self.x_od) == 4 and all(math.isfinite(float(v)) for v in self.x_od), "x_od must be 4 finite numbers"

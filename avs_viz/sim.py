@@ -349,10 +349,12 @@ class Simulation:
         views = self.calibration_views
         if ctrl.phase == "explore" or explored or self._awaiting_calibration:
             views.append(self.vision.calibration_points(self._calibration_rng))
+            if len(views) > self.CALIBRATION_MAX_VIEWS:
+                # keep the exploration's views, drop the oldest after them (while exploring, the
+                # oldest after the start pose's: a long exploration keeps its newest)
+                del views[self._explore_views]
             if explored:
                 self._explore_views = len(views)  # the start pose's and the exploration's (drops skip some)
-            if len(views) > self.CALIBRATION_MAX_VIEWS:
-                del views[self._explore_views]  # keep the exploration's views, drop the oldest after them
         if explored and ctrl.config.mode == "extended":
             if self.calibrate():
                 return ""

@@ -148,3 +148,24 @@ def test_rls_update_against_batch_weighted_least_squares():
     J_batch = np.linalg.solve(A, B.T).T
     np.testing.assert_allclose(est.J, J_batch, rtol=1e-9, atol=1e-9)
     np.testing.assert_allclose(est.P, np.linalg.inv(A), rtol=1e-8, atol=1e-12)
+
+
+def test_the_explorations_standard_error_is_the_spread_of_its_estimate():
+    """Noisy exploration (seeded): the relative standard error the fit reports is, over 400
+    trials, the RMS of its actual relative error (within 10%), and it falls as 1/sqrt(k) with
+    the number of poses."""
+    rng = np.random.default_rng(11)
+    J_true = _true_J(rng)
+    for k in (30, 120):
+        errs, ses = [], []
+        for _ in range(400):
+            th = rng.normal(0.0, 0.02, (k, 7))
+            xs = th @ J_true.T + rng.normal(0.0, 2.0, (k, 4))
+            J, se = jacobian_from_exploration(th, xs, with_error=True)
+            errs.append(np.linalg.norm(J - J_true) / np.linalg.norm(J_true))
+            ses.append(se)
+        rms = float(np.sqrt(np.mean(np.square(errs))))
+        assert np.median(ses) == pytest.approx(rms, rel=0.1), k
+    th = exploration_moves(7, 0.01)
+    assert jacobian_from_exploration(th, th @ J_true.T, with_error=True)[1] < 1e-10
+    assert jacobian_from_exploration(np.eye(7) * 0.01, np.zeros((7, 4)), with_error=True)[1] == np.inf

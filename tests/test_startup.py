@@ -34,11 +34,11 @@ def _one_view_refuses(sim: Simulation) -> bool:
 
 def test_seeds_a_single_view_refused_at_2px_now_start_and_track_in_extended_mode():
     """2 px, seeds 0-7: those whose start pose alone is refused (most of them) start, calibrate
-    from the 33 poses when exploration ends, and track 2 s in extended mode: no tick waits for
-    a calibration, the VSTIF is used (noise makes some ticks' VSTIF implausible, also with an
-    exact calibration), and at most one of them loses the target (measured: one of six, seed 4,
-    which an exactly calibrated run of the same seed tracks 150 px off: the losses at this
-    noise are the closed loop's, ``docs/calibration.md``)."""
+    from the start pose and every exploration pose when exploration ends (the exploration goes
+    on past its 32 ticks at this noise until the initial Jacobian is known), and track 2 s in
+    extended mode: no tick waits for a calibration, the VSTIF is used (noise makes some ticks'
+    VSTIF implausible, also with an exact calibration), and none of them loses the target
+    (with a 32-tick exploration one of six did, ``docs/calibration.md``)."""
     refused, lost = 0, 0
     for seed in range(8):
         sim = Simulation(_geo(seed=seed, noise_px=2.0))
@@ -48,13 +48,13 @@ def test_seeds_a_single_view_refused_at_2px_now_start_and_track_in_extended_mode
         res = sim.run()
         track = [r for r in sim.records if r.phase == "track"]
         assert sim.controller.rectifier is not None and res.uncalibrated_ticks == 0, seed
-        assert res.calibration_views == res.exploration_ticks + 1 == 33 and res.calibration_residual_px > 0
+        assert res.calibration_views == res.exploration_ticks + 1 > 33 and res.calibration_residual_px > 0
         assert sim.controller.config.mode == "extended" and res.steps == len(track) == 60, seed
         assert all(np.isfinite(r.u).all() for r in track), seed
         assert sum(r.x_prime is not None for r in track) >= 0.2 * len(track), seed
         lost += res.lost
     assert refused >= 4  # measured: 6 of the 8
-    assert lost <= 1
+    assert lost == 0
 
 
 def test_views_have_their_own_noise_stream_so_exploration_sees_what_it_always_saw():

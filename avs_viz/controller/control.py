@@ -179,6 +179,8 @@ class AVSController:
         self.phase = "explore"
         self._moves = np.tile(exploration_moves(self.n, self.config.explore_step), (self.config.explore_cycles, 1))
         self._tick = 0
+        self._move_i = self._flush = 0  # the next exploration move; flush ticks done after the moves
+        self._cycles = self.config.explore_cycles
         self._explore_data: list[tuple[np.ndarray, np.ndarray]] = []
         self._prev: Observation | None = None
         self._pending: deque[np.ndarray] = deque(maxlen=max(self.config.latency_ticks, 1))
@@ -305,31 +307,43 @@ class AVSController:
 
     def _explore(self, obs: Observation) -> np.ndarray:
         """Exploratory joint moves with the target still; J0 by least squares (METHOD Sec. 5)."""
-        prev = self._prev
-        if (
-            prev is not None
-            and obs.target_ok
-            and prev.target_ok
-            and np.isfinite(obs.x_o).all()
-            and np.isfinite(prev.x_o).all()
-        ):
-            self._explore_data.append((obs.theta - prev.theta, obs.x_o - prev.x_o))
-        k = self._tick
+        if obs.target_ok and np.isfinite(obs.x_o).all():
+            self._explore_data.append((obs.theta.copy(), obs.x_o.copy()))
         self._tick += 1
-        if k < len(self._moves):
-            return self._moves[k] / self.config.dt
-        if k < len(self._moves) + self.config.latency_ticks + 2:
+        if self._move_i < len(self._moves):
+            self._move_i += 1
+            return self._moves[self._move_i - 1] / self.config.dt
+        if self._flush < self.config.latency_ticks + 2:
+            self._flush += 1
             return np.zeros(self.n)  # let the pipeline flush
-        dth = np.array([d for d, _ in self._explore_data if np.linalg.norm(d) > 1e-6])
-        dxs = np.array([x for d, x in self._explore_data if np.linalg.norm(d) > 1e-6])
+        # the target is still: every pose seen is x_o = x_0 + J (theta - theta_0) + noise, so the
+        # poses' deviations from their mean give J with each image's noise once (the changes
+        # from tick to tick would carry it twice, and a lagging drive makes them small)
+        th = np.array([t for t, _ in self._explore_data])
+        xs = np.array([x for _, x in self._explore_data])
         try:
-            J0 = jacobian_from_exploration(dth, dxs) if len(dth) else None
+            J0, rel_se = jacobian_from_exploration(th - th.mean(axis=0), xs - xs.mean(axis=0), with_error=True)
         except ValueError:
             J0 = None
         if J0 is None:
             self.status.notice = "exploration failed (target not tracked); exploring again"
             self._restart()
             return np.zeros(self.n)
+        c = self.config
+        cycles = self._cycles
+        self._cycles += 1
+        if rel_se > c.explore_rel_se and cycles < c.explore_max_cycles:
+            # the images are too noisy for the steps taken: another cycle before J0 is trusted,
+            # its steps twice as long and each held for EXPLORE_DWELL ticks (a lagging or
+            # acceleration-bound drive reaches the pose, and the pose is seen more than once)
+            more = exploration_moves(self.n, 2.0 * c.explore_step)
+            hold = np.zeros((len(more), self.EXPLORE_DWELL, self.n))
+            more = np.concatenate([more[:, None, :], hold], axis=1).reshape(-1, self.n)
+            self._moves = np.vstack([self._moves, more])
+            self._flush = 0
+            self._move_i += 1
+            self.status.notice = f"exploring on: the Jacobian's relative standard error is {rel_se:.2f}"
+            return more[0] / c.dt
         self.estimator = self._make_estimator(J0)
         self.phase = "track"
         self.theta_home = obs.theta.copy()
@@ -338,6 +352,9 @@ class AVSController:
         self.status.J = J0.copy()
         self.status.notice = ""
         return np.zeros(self.n)
+
+    #: ticks each step of an exploration cycle past ``explore_cycles`` is held
+    EXPLORE_DWELL = 2
 
     def _track(self, obs: Observation) -> np.ndarray:
         c = self.config
@@ -364,10 +381,13 @@ class AVSController:
             dtheta = obs.theta - prev.theta
             if c.mode == "extended":
                 split = self._split(prev, obs)
-                if split is not None and not self._plausible(split, est.J @ dtheta):
+                # judged against the observed change less the target motion the filter expects, not
+                # against J dtheta: a Jacobian gone wrong would reject the VSTIFs that correct it
+                expected = x_o - prev.x_o - self.filter.velocity * (obs.t - prev.t)
+                if split is not None and not self._plausible(split, expected):
                     status.notice = (
                         f"VSTIF from {status.landmarks_used} usable landmarks implausible (geometry too "
-                        "weak): conventional AVS this tick"
+                        f"weak): Jacobian frozen this tick, {self._no_vstif_ff}"
                     )
                     split = None
                 if split is not None:
@@ -378,14 +398,19 @@ class AVSController:
                     self.filter.update(split.dx_target)
                     self._coast = 0
                 else:
-                    # no VSTIF: coast on the last target-motion estimate for a moment, then drop it
+                    # no VSTIF: measure the target's motion by the Jacobian (ff_fill), or coast on
+                    # the last estimate for a moment, then drop it
                     self._coast += 1
-                    if self._coast > self.COAST_TICKS:
+                    if c.ff_fill:
+                        # the target's motion by the Jacobian as taught so far: the filter's path
+                        # keeps this tick's motion, and the noise of x_o(k) still cancels in it
+                        # against the next tick's split (eq. 27 carries x_o(k) into x'_o(k+1))
+                        self.filter.update(x_o - prev.x_o - est.J @ dtheta)
+                    elif self._coast > self.COAST_TICKS:
                         self.filter.reset()
                     if not status.notice:
                         status.notice = (
-                            "fewer than 3 usable landmarks: no VSTIF, so this tick runs as "
-                            "conventional AVS with the Jacobian frozen"
+                            f"fewer than 3 usable landmarks: no VSTIF, Jacobian frozen this tick, {self._no_vstif_ff}"
                         )
             elif dynamic:
                 est.update(dtheta, x_o - prev.x_o, obs.t - prev.t)  # dx = J dtheta + v dt
@@ -399,12 +424,18 @@ class AVSController:
         status.J = est.J.copy()
         return u
 
-    #: ticks the target-motion estimate is kept without a VSTIF before it is dropped
+    #: ticks the target-motion estimate is kept without a VSTIF before it is dropped (ff_fill off)
     COAST_TICKS = 15
+
+    @property
+    def _no_vstif_ff(self) -> str:
+        """What a tick without a VSTIF feeds forward, for its notice."""
+        return "the target's motion by the Jacobian" if self.config.ff_fill else "coasting on the target's motion"
 
     @staticmethod
     def _plausible(split: VSTIFSplit, dx_expected: np.ndarray) -> bool:
-        """Does the VSTIF's self-motion agree, loosely, with what the Jacobian expects?"""
+        """Does the VSTIF's self-motion agree, loosely, with the self-motion expected
+        otherwise (the observed change less the target's motion as filtered)?"""
         expected = dx_expected.tolist()
         miss = math.dist(split.dx_self_epipolar.tolist(), expected)
         return math.isfinite(miss) and miss <= 5.0 + 0.5 * math.hypot(*expected)

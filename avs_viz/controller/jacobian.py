@@ -191,15 +191,21 @@ def exploration_moves(n: int, step: float) -> np.ndarray:
     return moves
 
 
-def jacobian_from_exploration(dthetas: np.ndarray, dxs: np.ndarray, rcond: float = 1e-9) -> np.ndarray:
+def jacobian_from_exploration(
+    dthetas: np.ndarray, dxs: np.ndarray, rcond: float = 1e-9, with_error: bool = False
+) -> np.ndarray | tuple[np.ndarray, float]:
     """Least-squares Jacobian from exploratory moves: ``J = argmin sum |dx_i - J dtheta_i|^2``.
 
     Args:
         dthetas: joint displacements, (k, n), spanning R^n.
         dxs: observed feature changes, (k, m).
+        with_error: also return the estimate's relative standard error,
+            :math:`\\sqrt{\\sum_i \\hat\\sigma_i^2 \\, \\mathrm{tr}((\\Theta^T \\Theta)^{-1})} / \\|J\\|_F`
+            with :math:`\\hat\\sigma_i^2` the residual variance of feature row ``i``
+            (``k - n`` degrees of freedom; ``inf`` without any).
 
     Returns:
-        J, (m, n).
+        J, (m, n); with ``with_error``, ``(J, relative standard error)``.
     """
     dthetas = np.asarray(dthetas, dtype=float)
     dxs = np.asarray(dxs, dtype=float)
@@ -210,4 +216,13 @@ def jacobian_from_exploration(dthetas: np.ndarray, dxs: np.ndarray, rcond: float
     if np.linalg.matrix_rank(dthetas, tol=rcond * max(1.0, np.abs(dthetas).max())) < dthetas.shape[1]:
         raise ValueError("exploration moves do not span every joint direction")
     X, *_ = np.linalg.lstsq(dthetas, dxs, rcond=None)  # (n, m)
-    return X.T
+    if not with_error:
+        return X.T
+    k, n = dthetas.shape
+    if k <= n:
+        return X.T, math.inf
+    r = dxs - dthetas @ X  # (k, m) residuals
+    var = (r * r).sum(axis=0) / (k - n)  # (m,) per feature row
+    tr = np.trace(np.linalg.inv(dthetas.T @ dthetas))
+    norm = math.sqrt(float((X * X).sum()))
+    return X.T, (math.sqrt(float(var.sum()) * tr) / norm if norm > 0 else math.inf)

@@ -1,0 +1,104 @@
+"""Extended AVS under pixel noise: the landmarks' drift rule does not take noise for drift,
+a tick without a plausible VSTIF still measures the target's motion, and in closed loop
+extended beats conventional at 1 px (docs/hardware.md, the envelope)."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from _rig import move_rig, observe, random_motion, scene  # noqa: E402
+
+from avs_viz.config import RunConfig
+from avs_viz.controller.landmarks import LandmarkQualifier
+from avs_viz.sim import Simulation
+
+
+def _noisy_rectified(rect, rig, lm, target, rng, noise_px):
+    pl, pr = observe(rig, np.vstack([lm, target[None]]))
+    px = np.hstack([pl, pr]) + rng.normal(0.0, noise_px, (len(lm) + 1, 4))
+    return rect.xyd(px), np.ones(len(px), dtype=bool)
+
+
+@pytest.mark.parametrize("noise_px", [1.0, 2.0])
+def test_pixel_noise_alone_rejects_no_landmark(rig, rect, noise_px):
+    """12 stationary landmarks, 200 ticks of small rig motion, fresh pixel noise each tick: no
+    landmark is rejected as drifting (the rule with the suspicion by size alone,
+    ``SUSPECT_RATIO = 0``, rejects some here: see the second half)."""
+    out = []
+    for ratio in (LandmarkQualifier.SUSPECT_RATIO, 0.0):
+        rng = np.random.default_rng(7)
+        lm, target = scene(rng, 12), np.array([0.0, 0.0, 1.45])
+        qual = LandmarkQualifier(12)
+        qual.SUSPECT_RATIO = ratio
+        rig_k = rig
+        q0, ok0 = _noisy_rectified(rect, rig_k, lm, target, rng, noise_px)
+        for _ in range(200):
+            rig_k = move_rig(rig_k, *random_motion(rng, rot_deg=0.2, trans_m=0.002))
+            q1, ok1 = _noisy_rectified(rect, rig_k, lm, target, rng, noise_px)
+            qual.fit(q0, ok0, q1, ok1, "projective", gate_px=1.5)
+            q0, ok0 = q1, ok1
+        out.append(qual.n_rejected)
+    assert out[0] == 0
+    assert out[1] > 0  # the check can fail: by size alone, noise gets landmarks rejected
+
+
+def test_a_tick_without_a_vstif_measures_the_target_by_the_jacobian():
+    """Extended mode, tracking: an observation whose landmarks are all lost has no VSTIF; the
+    target-motion filter's path grows by the observed change less the Jacobian's prediction
+    for the joints' step (ff_fill), and stays as it was with ff_fill off."""
+    for fill in (True, False):
+        sim = Simulation(RunConfig(duration=2.0, seed=0).with_(vision="geometric", ff_fill=fill))
+        while not sim.tracking:
+            sim.tick()
+        for _ in range(20):
+            sim.tick()
+        ctrl = sim.controller
+        prev = ctrl._prev
+        J = ctrl.J
+        s_before = ctrl.filter._s.copy()
+        obs = sim.observe()
+        blind = dataclasses.replace(obs, landmarks_ok=np.zeros_like(obs.landmarks_ok))
+        ctrl.step(blind)
+        assert ctrl.status.x_prime is None
+        grown = ctrl.filter._s - s_before
+        if fill:
+            expected = (blind.x_o - prev.x_o) - J @ (blind.theta - prev.theta)
+            np.testing.assert_allclose(grown, expected, rtol=0, atol=1e-9)
+        else:
+            np.testing.assert_array_equal(grown, np.zeros(4))
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_extended_beats_conventional_at_one_pixel_of_noise(seed):
+    """1 px of noise, 50 ms of servo lag and a tick of delay the controller is not told, 300
+    mm/s with 5 m/s^2 reversals: extended's mean error is well below conventional's."""
+    plant = dict(noise_px=1.0, servo_tau_s=0.05, plant_delay_s=2 / 30, target_accel=5.0, speed_mm_s=300.0)
+    res = {}
+    for mode in ("conventional", "extended"):
+        run = RunConfig(duration=12.0, seed=seed).with_(vision="geometric", mode=mode, **plant)
+        res[mode] = Simulation(run).run()
+    assert not res["extended"].lost and not res["conventional"].lost
+    assert res["extended"].mean_error_px < 0.75 * res["conventional"].mean_error_px
+
+
+@pytest.mark.parametrize(("noise_px", "lag_s"), [(0.0, 0.0), (2.0, 0.0), (2.0, 0.1)])
+def test_the_exploration_goes_on_until_the_jacobian_is_known(noise_px, lag_s):
+    """Without noise two cycles give the Jacobian to within the steps' curvature (0.5 %) and
+    the exploration stops there; at 2 px
+    (and with a 100 ms servo lag that shortens every step) it explores on with longer steps
+    until its standard error is small, and the initial Jacobian is within 25% of the truth
+    (two cycles left it 35% off without lag, 140% with it)."""
+    run = RunConfig(duration=3.0, seed=3).with_(vision="geometric", noise_px=noise_px, servo_tau_s=lag_s)
+    sim = Simulation(run)
+    while not sim.tracking:
+        sim.tick()
+    ctrl = sim.controller
+    J_true = sim.world.true_jacobian()
+    err = np.linalg.norm(ctrl.J - J_true) / np.linalg.norm(J_true)
+    cycles = len(ctrl._moves) // (2 * ctrl.n)
+    if noise_px == 0:
+        assert cycles == ctrl.config.explore_cycles and err < 0.01
+    else:
+        assert cycles > ctrl.config.explore_cycles and err < 0.25
