@@ -167,26 +167,29 @@ def test_imm_follows_a_finite_acceleration_reversal_and_restarts_on_an_instant_o
     assert f.mu[0, 0] > 0.5
 
 
-def test_imm_holds_a_single_surprise_and_restarts_on_a_second_the_same_way():
-    """A step of the accumulated path on one tick only (one VSTIF of weak geometry) is held to
-    the prediction: the velocity stays the cruise's. An instant reversal surprises twice the
-    same way: the second tick restarts the filter on the new velocity."""
+def test_imm_holds_a_surprise_faster_than_a_reversal_until_a_second_confirms_it():
+    """One tick's step of the accumulated path that implies a speed well beyond a reversal of
+    the current one (one VSTIF of weak geometry) is held to the prediction: the velocity stays
+    the cruise's. An instant reversal (the same speed the other way) restarts at once; a
+    target that starts from rest at once is held a tick, then restarted by the second."""
     v0 = 260.0
     f = IMMTargetFilter(1, T, 0.3, 300.0, 2000.0, gate=8.0)
-    s = 0.0
     for k in range(40):
-        step = v0 * T + (60.0 if k == 25 else 0.0)  # one outlier of 60 px
-        f.update(np.array([step]))
-        s += step
+        f.update(np.array([v0 * T + (60.0 if k == 25 else 0.0)]))  # one outlier of 60 px
         if k >= 25:
             assert f.velocity[0] == pytest.approx(v0, abs=0.05 * v0), k
     f = IMMTargetFilter(1, T, 0.3, 300.0, 2000.0, gate=8.0)
     for k in range(30):
         f.update(np.array([(v0 if k < 20 else -v0) * T]))
         if k == 20:
-            assert f.velocity[0] > 0.5 * v0  # the first surprise is held
+            assert f.velocity[0] == pytest.approx(-v0, rel=1e-6)  # a reversal: restarted at once
+    f = IMMTargetFilter(1, T, 0.3, 300.0, 2000.0, gate=8.0)
+    for k in range(30):
+        f.update(np.array([0.0 if k < 20 else v0 * T]))
+        if k == 20:
+            assert abs(f.velocity[0]) < 0.5 * v0  # from rest: held
         if k == 21:
-            assert f.velocity[0] == pytest.approx(-v0, rel=1e-6)  # the second restarts
+            assert f.velocity[0] == pytest.approx(v0, rel=1e-6)  # confirmed: restarted
 
 
 def test_servo_command_with_the_identified_drive_and_acceleration():

@@ -291,6 +291,10 @@ class IMMTargetFilter(_Kinematics):
         self.beta = beta
         self.reset()
 
+    #: a first surprise restarts at once when the speed it implies is at most this many times
+    #: the current one (a reversal: the ideal line's is the same speed the other way)
+    REVERSAL_RATIO = 1.5
+
     def reset(self) -> None:
         """Forget the target's motion: no velocity or acceleration, wide covariances, both models alike."""
         self._s = np.zeros(self.m)
@@ -325,10 +329,14 @@ class IMMTargetFilter(_Kinematics):
             S_own = FPF + self.Q[:, None, 0, 0] + self.R[None]
             y_own = s[None] - x_own  # (2, m)
             surprise = (y_own**2 / S_own).min(0) > self.gate**2  # (m,)
-            # a surprise the tick before, the same way, confirms a step of velocity; a first one
-            # may be an outlier (a VSTIF of weak geometry): its step is held to the prediction
+            # a surprise the tick before, the same way, confirms a step of velocity; so does a
+            # first one whose velocity is no faster than a reversal of the one it replaces
+            # (plus a difference's noise); a first one faster may be an outlier (a VSTIF of
+            # weak geometry): its step is held to the prediction
             sign = np.sign(y_own[0])
-            restart = surprise & (self._surprise == sign)
+            v_step = np.abs(s - self._s) / T  # (m,) the speed a restart would take
+            reversal = v_step <= self.REVERSAL_RATIO * np.abs(self._x[:, 1]) + np.sqrt(2 * self.R) / T
+            restart = surprise & ((self._surprise == sign) | reversal)
             held = surprise & ~restart
             if held.any():
                 s = np.where(held, (self.mu * x_own).sum(0), s)
