@@ -292,8 +292,11 @@ class IMMTargetFilter(_Kinematics):
         self.reset()
 
     #: a first surprise restarts at once when the speed it implies is at most this many times
-    #: the current one (a reversal: the ideal line's is the same speed the other way)
+    #: the recent peak speed (a reversal: the ideal line's is the same speed the other way,
+    #: often after one tick of nearly none, the turn within the tick)
     REVERSAL_RATIO = 1.5
+    #: the recent peak speed's decay per tick
+    PEAK_DECAY = 0.9
 
     def reset(self) -> None:
         """Forget the target's motion: no velocity or acceleration, wide covariances, both models alike."""
@@ -305,6 +308,7 @@ class IMMTargetFilter(_Kinematics):
         self.R = np.full(self.m, self.R0)
         self._x = np.zeros((self.m, 3))
         self._surprise = np.zeros(self.m)  # (m,) the sign of last tick's held surprise, 0: none
+        self._v_peak = np.zeros(self.m)  # (m,) [px/s] the recent peak speed, decaying by PEAK_DECAY a tick
         self.n = 0
 
     def update(self, dx_target: np.ndarray) -> np.ndarray:
@@ -330,12 +334,12 @@ class IMMTargetFilter(_Kinematics):
             y_own = s[None] - x_own  # (2, m)
             surprise = (y_own**2 / S_own).min(0) > self.gate**2  # (m,)
             # a surprise the tick before, the same way, confirms a step of velocity; so does a
-            # first one whose velocity is no faster than a reversal of the one it replaces
-            # (plus a difference's noise); a first one faster may be an outlier (a VSTIF of
-            # weak geometry): its step is held to the prediction
+            # first one no faster than a reversal of the recent speed (plus a difference's
+            # noise); a first one faster may be an outlier (a VSTIF of weak geometry): its step
+            # is held to the prediction
             sign = np.sign(y_own[0])
             v_step = np.abs(s - self._s) / T  # (m,) the speed a restart would take
-            reversal = v_step <= self.REVERSAL_RATIO * np.abs(self._x[:, 1]) + np.sqrt(2 * self.R) / T
+            reversal = v_step <= self.REVERSAL_RATIO * self._v_peak + np.sqrt(2 * self.R) / T
             restart = surprise & ((self._surprise == sign) | reversal)
             held = surprise & ~restart
             if held.any():
@@ -376,5 +380,6 @@ class IMMTargetFilter(_Kinematics):
             self.mu[:, restart] = np.array([[0.99], [0.01]])
         self._xj, self._Pj, self._s = x, P, s
         self._x = (self.mu[..., None] * x).sum(0)
+        self._v_peak = np.maximum(np.abs(self._x[:, 1]), self.PEAK_DECAY * self._v_peak)
         self.n += 1
         return self.velocity
