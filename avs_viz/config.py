@@ -110,14 +110,17 @@ class ControllerConfig:
             paper's feed-forward of velocity only). With ``imm`` and ``ca`` the acceleration is fed
             forward too (``control.servo_command``).
         ff_jerk_px_s3: process noise of the constant-acceleration model: the target's image jerk [px/s^3].
-        ff_restart_gate: ``imm``: normalised innovation of its constant-velocity model above
-            which both models restart from the last two measurements (an instant reversal).
+        ff_restart_gate: ``imm``: normalised innovation of both models above which they
+            restart from the last two measurements (an instant reversal); a first one implying a
+            speed beyond 1.5 times the recent peak is held for a second to confirm it.
         ff_imm_switch: ``imm``: probability per tick of a switch between its two models.
         ff_fill: extended mode, a tick without a plausible VSTIF: the target-motion filter
             measures the target's motion as the observed change less the self-motion the
             Jacobian predicts, ``dx_o - J dtheta``, instead of skipping the tick; its path then
-            loses no motion, and the pixel noise of the tick's image still cancels in it.
-            ``False``: the filter skips such ticks (and drops its estimate after 15).
+            loses no motion, and the pixel noise of the tick's image still cancels in it; and
+            the VSTIF is judged against the observed change less the filtered target motion.
+            ``False``: the filter skips such ticks (and drops its estimate after 15), and the
+            VSTIF is judged against ``J dtheta``, as before this setting.
     """
 
     mode: str = "extended"
@@ -203,8 +206,11 @@ class ControllerConfig:
             f"explore_cycles must be a whole number from 1 to 10, got {self.explore_cycles!r}",
         )
         _check(
-            isinstance(self.explore_max_cycles, int) and 1 <= self.explore_max_cycles <= 20,
-            f"explore_max_cycles must be a whole number from 1 to 20, got {self.explore_max_cycles!r}",
+            isinstance(self.explore_max_cycles, int)
+            and not isinstance(self.explore_max_cycles, bool)
+            and self.explore_cycles <= self.explore_max_cycles <= 20,
+            f"explore_max_cycles must be a whole number from explore_cycles ({self.explore_cycles}) to 20, "
+            f"got {self.explore_max_cycles!r}",
         )
         _check(self.explore_rel_se > 0, f"explore_rel_se must be positive, got {self.explore_rel_se}")
         _check(self.dt > 0, f"dt must be positive, got {self.dt}")

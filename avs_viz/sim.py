@@ -354,7 +354,9 @@ class Simulation:
                 # oldest after the start pose's: a long exploration keeps its newest)
                 del views[self._explore_views]
             if explored:
-                self._explore_views = len(views)  # the start pose's and the exploration's (drops skip some)
+                # the start pose's and the exploration's (drops skip some), leaving at least a
+                # quarter of the list to turn over while a run waits for a calibration
+                self._explore_views = min(len(views), self.CALIBRATION_MAX_VIEWS - self.CALIBRATION_MAX_VIEWS // 4)
         if explored and ctrl.config.mode == "extended":
             if self.calibrate():
                 return ""
@@ -460,13 +462,28 @@ class Simulation:
             self.stats.add(rec, settled=(w.t_track - self.dt) >= self.run_config.settle_s - 1e-9)
         return rec
 
-    def run(self, progress=None, max_explore_ticks: int = 600) -> RunResult:
-        """Explore, then track for the configured duration; returns the summary."""
+    def run(self, progress=None, max_explore_ticks: int | None = None) -> RunResult:
+        """Explore, then track for the configured duration; returns the summary.
+
+        ``max_explore_ticks`` (default: three times the longest exploration the controller's
+        settings allow) bounds the exploration: past it the run raises ``AVSError``."""
         t0 = time.perf_counter()
+        if max_explore_ticks is None:
+            c, n = self.run_config.controller, self.world.n_joints
+            per_flush = c.latency_ticks + 2
+            longest = (
+                c.explore_cycles * 2 * n
+                + (c.explore_max_cycles - c.explore_cycles) * 2 * n * (1 + AVSController.EXPLORE_DWELL)
+                + c.explore_max_cycles * per_flush
+            )
+            max_explore_ticks = 3 * longest
         while not self.tracking:
             self.tick()
             if self.tick_count > max_explore_ticks:
-                raise AVSError("the controller did not finish exploring (is the target tracked at the start?)")
+                raise AVSError(
+                    f"the controller did not finish exploring in {max_explore_ticks} ticks (is the target "
+                    "tracked at the start?)"
+                )
         n_track = int(round(self.run_config.duration / self.dt))
         for i in range(n_track):
             self.tick()

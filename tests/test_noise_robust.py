@@ -97,8 +97,20 @@ def test_the_exploration_goes_on_until_the_jacobian_is_known(noise_px, lag_s):
     ctrl = sim.controller
     J_true = sim.world.true_jacobian()
     err = np.linalg.norm(ctrl.J - J_true) / np.linalg.norm(J_true)
-    cycles = len(ctrl._moves) // (2 * ctrl.n)
+    cycles = ctrl._cycles
     if noise_px == 0:
         assert cycles == ctrl.config.explore_cycles and err < 0.01
     else:
         assert cycles > ctrl.config.explore_cycles and err < 0.25
+
+
+def test_without_ff_fill_the_vstif_is_judged_by_the_jacobian_and_used_at_speed():
+    """ff_fill off: the filter is not taught on rejected ticks, so the VSTIF is judged against
+    J dtheta as before; at 1500 mm/s it is used on nearly every tracking tick (judged against
+    the filter instead, a filter that starts at rest would reject the fast target's VSTIFs
+    and never learn its speed)."""
+    run = RunConfig(duration=3.0, seed=0).with_(vision="geometric", speed_mm_s=1500.0, ff_fill=False)
+    sim = Simulation(run)
+    sim.run()
+    track = [r for r in sim.records if r.phase == "track"]
+    assert sum(r.x_prime is not None for r in track) >= 0.9 * len(track)

@@ -181,3 +181,28 @@ def test_a_full_view_list_keeps_the_exploration_views_also_with_lost_frames(monk
     want = gathered[:n_explore] + gathered[-(60 - n_explore) :]  # the exploration's, then the newest
     assert len(sim.calibration_views) == 60
     assert all(v is w for v, w in zip(sim.calibration_views, want))
+
+
+def test_an_exploration_longer_than_half_the_view_list_leaves_room_for_new_views(monkeypatch):
+    """An exploration longer than ``CALIBRATION_MAX_VIEWS`` keeps the start pose's view and its
+    newest; when it ends, three quarters of a list of them stay for good, and while the run waits for a
+    calibration the rest turns over, so every retry sees the newest views (with the whole list
+    kept, each new view would be the one dropped)."""
+    monkeypatch.setattr(Simulation, "CALIBRATION_MAX_VIEWS", 20)
+    sim = Simulation(_geo(seed=0, noise_px=0.3, duration=4.0))
+    monkeypatch.setattr(
+        sim.controller, "calibrate_views", lambda views, **kw: (_ for _ in ()).throw(RectificationError("refused"))
+    )
+    gathered, real = [sim.calibration_views[0]], sim.vision.calibration_points
+    monkeypatch.setattr(sim.vision, "calibration_points", lambda *a: gathered.append(real(*a)) or gathered[-1])
+    while not sim.tracking:
+        sim.tick()
+    assert len(gathered) > 20  # the exploration alone overfilled the list
+    at_start = list(sim.calibration_views)
+    assert at_start[0] is gathered[0] and at_start[-1] is gathered[-1]  # the start pose's, then the newest
+    for _ in range(30):
+        sim.tick()
+    views = sim.calibration_views
+    assert len(views) == 20
+    assert all(v is w for v, w in zip(views[:15], at_start[:15]))  # the exploration's, 3/4 of the list
+    assert all(v is w for v, w in zip(views[15:], gathered[-5:]))  # then the newest

@@ -178,9 +178,8 @@ class AVSController:
     def _restart(self) -> None:
         self.phase = "explore"
         self._moves = np.tile(exploration_moves(self.n, self.config.explore_step), (self.config.explore_cycles, 1))
-        self._tick = 0
         self._move_i = self._flush = 0  # the next exploration move; flush ticks done after the moves
-        self._cycles = self.config.explore_cycles
+        self._cycles = self.config.explore_cycles  # exploration cycles planned so far
         self._explore_data: list[tuple[np.ndarray, np.ndarray]] = []
         self._prev: Observation | None = None
         self._pending: deque[np.ndarray] = deque(maxlen=max(self.config.latency_ticks, 1))
@@ -309,7 +308,6 @@ class AVSController:
         """Exploratory joint moves with the target still; J0 by least squares (METHOD Sec. 5)."""
         if obs.target_ok and np.isfinite(obs.x_o).all():
             self._explore_data.append((obs.theta.copy(), obs.x_o.copy()))
-        self._tick += 1
         if self._move_i < len(self._moves):
             self._move_i += 1
             return self._moves[self._move_i - 1] / self.config.dt
@@ -319,20 +317,20 @@ class AVSController:
         # the target is still: every pose seen is x_o = x_0 + J (theta - theta_0) + noise, so the
         # poses' deviations from their mean give J with each image's noise once (the changes
         # from tick to tick would carry it twice, and a lagging drive makes them small)
-        th = np.array([t for t, _ in self._explore_data])
-        xs = np.array([x for _, x in self._explore_data])
-        try:
-            J0, rel_se = jacobian_from_exploration(th - th.mean(axis=0), xs - xs.mean(axis=0), with_error=True)
-        except ValueError:
-            J0 = None
+        th = np.array([t for t, _ in self._explore_data]).reshape(-1, self.n)
+        xs = np.array([x for _, x in self._explore_data]).reshape(-1, self.m)
+        J0 = None
+        if len(th) > self.n:
+            try:
+                J0, rel_se = jacobian_from_exploration(th - th.mean(axis=0), xs - xs.mean(axis=0), with_error=True)
+            except ValueError:
+                J0 = None
         if J0 is None:
-            self.status.notice = "exploration failed (target not tracked); exploring again"
             self._restart()
+            self.status.notice = "exploration failed (target not tracked); exploring again"
             return np.zeros(self.n)
         c = self.config
-        cycles = self._cycles
-        self._cycles += 1
-        if rel_se > c.explore_rel_se and cycles < c.explore_max_cycles:
+        if rel_se > c.explore_rel_se and self._cycles < c.explore_max_cycles:
             # the images are too noisy for the steps taken: another cycle before J0 is trusted,
             # its steps twice as long and each held for EXPLORE_DWELL ticks (a lagging or
             # acceleration-bound drive reaches the pose, and the pose is seen more than once)
@@ -340,6 +338,7 @@ class AVSController:
             hold = np.zeros((len(more), self.EXPLORE_DWELL, self.n))
             more = np.concatenate([more[:, None, :], hold], axis=1).reshape(-1, self.n)
             self._moves = np.vstack([self._moves, more])
+            self._cycles += 1
             self._flush = 0
             self._move_i += 1
             self.status.notice = f"exploring on: the Jacobian's relative standard error is {rel_se:.2f}"
@@ -350,7 +349,12 @@ class AVSController:
         self.filter.reset()
         self.status.phase = "track"
         self.status.J = J0.copy()
-        self.status.notice = ""
+        self.status.notice = (
+            f"exploration ended after {self._cycles} cycles with the Jacobian's relative standard error at "
+            f"{rel_se:.2f} (asked: {c.explore_rel_se:g})"
+            if rel_se > c.explore_rel_se
+            else ""
+        )
         return np.zeros(self.n)
 
     #: ticks each step of an exploration cycle past ``explore_cycles`` is held
@@ -383,7 +387,11 @@ class AVSController:
                 split = self._split(prev, obs)
                 # judged against the observed change less the target motion the filter expects, not
                 # against J dtheta: a Jacobian gone wrong would reject the VSTIFs that correct it
-                expected = x_o - prev.x_o - self.filter.velocity * (obs.t - prev.t)
+                # (ff_fill keeps the filter taught on rejected ticks; without it, J dtheta as before)
+                if c.ff_fill:
+                    expected = x_o - prev.x_o - self.filter.velocity * (obs.t - prev.t)
+                else:
+                    expected = est.J @ dtheta
                 if split is not None and not self._plausible(split, expected):
                     status.notice = (
                         f"VSTIF from {status.landmarks_used} usable landmarks implausible (geometry too "

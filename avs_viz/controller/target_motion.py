@@ -249,7 +249,11 @@ class IMMTargetFilter(_Kinematics):
     finite-acceleration reversal the constant-acceleration model takes over within a few ticks;
     a step of velocity (an instant reversal) that both models, each on its own prediction,
     find beyond ``gate`` standard deviations restarts both from the last two measurements,
-    :math:`x = (s_k, (s_k - s_{k-1}) / T, 0)`, as :class:`TargetMotionFilter` does.
+    :math:`x = (s_k, (s_k - s_{k-1}) / T, 0)`, as :class:`TargetMotionFilter` does, when the
+    speed it implies is at most ``REVERSAL_RATIO`` times the recent peak speed (plus a
+    difference's noise); a faster one may be an outlier (one VSTIF of weak geometry) and is
+    held to the prediction, its step left out of the path, until a second surprise the same
+    way confirms it.
 
     Args:
         m: number of feature coordinates.
@@ -315,9 +319,10 @@ class IMMTargetFilter(_Kinematics):
         """Fold in one step's target motion ``dx'_ro`` (m,) [px]; returns the velocity [px/s].
 
         A step of velocity that both models, each on its own prediction, find beyond ``gate``
-        standard deviations (an instant reversal) restarts both models from
-        the last two measurements, as :class:`TargetMotionFilter` does; such a tick does not
-        teach the noise estimate. The second measurement starts the filter the same way
+        standard deviations (an instant reversal) restarts both models from the last two
+        measurements, as :class:`TargetMotionFilter` does, unless it implies a speed beyond a
+        reversal of the recent peak: then it is held for a tick (see the class); a restart
+        does not teach the noise estimate. The second measurement starts the filter the same way
         (two-point initialisation: no acceleration, the velocity of the difference).
         """
         dx = np.asarray(dx_target, dtype=float)
