@@ -121,6 +121,9 @@ class ControllerConfig:
             the VSTIF is judged against the observed change less the filtered target motion.
             ``False``: the filter skips such ticks (and drops its estimate after 15), and the
             VSTIF is judged against ``J dtheta``, as before this setting.
+        ff_shrink: ``imm``: feed the target's velocity forward weighed by what the filter knows
+            of it, ``v v^2 / (v^2 + var(v))`` per coordinate (``AVSController._v_ff``), also in
+            the VSTIF's plausibility check; ``False``: the estimate whole.
     """
 
     mode: str = "extended"
@@ -154,6 +157,7 @@ class ControllerConfig:
     ff_restart_gate: float = 4.0
     ff_imm_switch: float = 0.02
     ff_fill: bool = True
+    ff_shrink: bool = True
 
     def __post_init__(self):
         _check(self.mode in MODES, f"unknown mode {self.mode!r}; choose one of {', '.join(MODES)}")
@@ -226,6 +230,7 @@ class ControllerConfig:
         _check(self.ff_restart_gate > 0, f"ff_restart_gate must be positive, got {self.ff_restart_gate}")
         _check(0 < self.ff_imm_switch < 0.5, f"ff_imm_switch must be in (0, 0.5), got {self.ff_imm_switch}")
         _check(isinstance(self.ff_fill, bool), f"ff_fill must be true or false, got {self.ff_fill!r}")
+        _check(isinstance(self.ff_shrink, bool), f"ff_shrink must be true or false, got {self.ff_shrink!r}")
         if self.x_od is not None:
             _check(
                 len(self.x_od) == 4 and all(math.isfinite(float(v)) for v in self.x_od), "x_od must be 4 finite numbers"

@@ -114,3 +114,34 @@ def test_without_ff_fill_the_vstif_is_judged_by_the_jacobian_and_used_at_speed()
     sim.run()
     track = [r for r in sim.records if r.phase == "track"]
     assert sum(r.x_prime is not None for r in track) >= 0.9 * len(track)
+
+
+def test_the_feed_forward_is_weighed_by_what_the_filter_knows_of_the_velocity():
+    """ff_shrink: v v^2 / (v^2 + var) per coordinate, the variance being the IMM's mixture
+    variance of its velocity (written out here from the two models' states); off, v whole."""
+    sim = Simulation(RunConfig(duration=3.0, seed=1).with_(vision="geometric", noise_px=1.0))
+    while not sim.tracking:
+        sim.tick()
+    for _ in range(40):
+        sim.tick()
+    ctrl = sim.controller
+    f = ctrl.filter
+    v = f.velocity
+    var = sum(f.mu[j] * (f._Pj[j, :, 1, 1] + (f._xj[j, :, 1] - v) ** 2) for j in range(2))
+    np.testing.assert_allclose(f.velocity_variance, var, rtol=1e-12)
+    np.testing.assert_allclose(ctrl._v_ff(), v * v * v / (v * v + var), rtol=1e-12)
+    assert np.abs(ctrl._v_ff()).max() < np.abs(v).max()
+    ctrl.config = dataclasses.replace(ctrl.config, ff_shrink=False)
+    np.testing.assert_array_equal(ctrl._v_ff(), v)
+
+
+def test_render_start_up_at_two_pixels_keeps_the_target():
+    """Render vision, 2 px, seed 6: with the feed-forward weighed by its uncertainty the run is
+    not lost within its 3 s (the whole estimate fed forward turned the arm until the target's
+    template no longer matched, docs/hardware.md)."""
+    res = {}
+    for shrink in (True, False):
+        run = RunConfig(duration=3.0, seed=6).with_(vision="render", noise_px=2.0, ff_shrink=shrink)
+        res[shrink] = Simulation(run).run()
+    assert not res[True].lost
+    assert res[False].lost  # the check can fail

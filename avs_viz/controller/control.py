@@ -389,7 +389,7 @@ class AVSController:
                 # against J dtheta: a Jacobian gone wrong would reject the VSTIFs that correct it
                 # (ff_fill keeps the filter taught on rejected ticks; without it, J dtheta as before)
                 if c.ff_fill:
-                    expected = x_o - prev.x_o - self.filter.velocity * (obs.t - prev.t)
+                    expected = x_o - prev.x_o - self._v_ff() * (obs.t - prev.t)
                 else:
                     expected = est.J @ dtheta
                 if split is not None and not self._plausible(split, expected):
@@ -424,13 +424,28 @@ class AVSController:
                 est.update(dtheta, x_o - prev.x_o, obs.t - prev.t)  # dx = J dtheta + v dt
             else:
                 est.update(dtheta, x_o - prev.x_o)
-        v_ro = self.filter.velocity if c.mode == "extended" else est.v if dynamic else None
+        v_ro = self._v_ff() if c.mode == "extended" else est.v if dynamic else None
         a_ro = getattr(self.filter, "acceleration", None) if c.mode == "extended" else None
         ahead = self.drive.ahead() if c.drive_id else None
         u, v_ro = servo_command(c, est.J, self.x_od, x_o, obs.theta, v_ro, self._pending, self.theta_home, ahead, a_ro)
         status.v_target = v_ro
         status.J = est.J.copy()
         return u
+
+    def _v_ff(self) -> np.ndarray:
+        """The target's image velocity to feed forward [px/s], (m,): the filter's estimate ``v``,
+        with ``ff_shrink`` weighed by what the filter knows of it, per coordinate
+        :math:`v \\, v^2 / (v^2 + \\sigma_v^2)` (:math:`\\sigma_v^2` the IMM's velocity variance; the
+        Wiener weight of a signal of power :math:`v^2` in noise :math:`\\sigma_v^2`): a velocity
+        the filter is sure of is fed forward whole, one of the size of its noise mostly not."""
+        v = self.filter.velocity
+        var = getattr(self.filter, "velocity_variance", None)
+        if not self.config.ff_shrink or var is None:
+            return v
+        v2 = v * v
+        with np.errstate(invalid="ignore", divide="ignore"):
+            w = np.where(v2 > 0, v2 / (v2 + var), 0.0)
+        return v * w
 
     #: ticks the target-motion estimate is kept without a VSTIF before it is dropped (ff_fill off)
     COAST_TICKS = 15

@@ -302,6 +302,16 @@ class IMMTargetFilter(_Kinematics):
     #: the recent peak speed's decay per tick
     PEAK_DECAY = 0.9
 
+    @property
+    def velocity_variance(self) -> np.ndarray:
+        """The variance of :attr:`velocity` [(px/s)^2], (m,): each model's velocity variance and
+        its spread about the combined estimate, weighted by the model probabilities,
+        :math:`\\sum_j \\mu_j (P_{j,vv} + (v_j - v)^2)`; infinite until two measurements are in."""
+        if self.n < 2:
+            return np.full(self.m, np.inf)
+        v = self._x[:, 1]
+        return (self.mu * (self._Pj[..., 1, 1] + (self._xj[..., 1] - v) ** 2)).sum(0)
+
     def reset(self) -> None:
         """Forget the target's motion: no velocity or acceleration, wide covariances, both models alike."""
         self._s = np.zeros(self.m)
