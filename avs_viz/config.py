@@ -123,7 +123,9 @@ class ControllerConfig:
             VSTIF is judged against ``J dtheta``, as before this setting.
         ff_shrink: ``imm``: feed the target's velocity forward weighed by what the filter knows
             of it, ``v v^2 / (v^2 + var(v))`` per coordinate (``AVSController._v_ff``), also in
-            the VSTIF's plausibility check; ``False``: the estimate whole.
+            the VSTIF's plausibility check; ``False`` (the default): the estimate whole. On keeps
+            the render start-up at 2 px (seeds 6 and 15 of 20) but costs the ideal Table 1 up to
+            0.11 px at 150-300 mm/s (``docs/controller_hardware.md`` Sec. 3).
     """
 
     mode: str = "extended"
@@ -157,7 +159,7 @@ class ControllerConfig:
     ff_restart_gate: float = 4.0
     ff_imm_switch: float = 0.02
     ff_fill: bool = True
-    ff_shrink: bool = True
+    ff_shrink: bool = False
 
     def __post_init__(self):
         _check(self.mode in MODES, f"unknown mode {self.mode!r}; choose one of {', '.join(MODES)}")

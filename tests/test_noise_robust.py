@@ -119,7 +119,7 @@ def test_without_ff_fill_the_vstif_is_judged_by_the_jacobian_and_used_at_speed()
 def test_the_feed_forward_is_weighed_by_what_the_filter_knows_of_the_velocity():
     """ff_shrink: v v^2 / (v^2 + var) per coordinate, the variance being the IMM's mixture
     variance of its velocity (written out here from the two models' states); off, v whole."""
-    sim = Simulation(RunConfig(duration=3.0, seed=1).with_(vision="geometric", noise_px=1.0))
+    sim = Simulation(RunConfig(duration=3.0, seed=1).with_(vision="geometric", noise_px=1.0, ff_shrink=True))
     while not sim.tracking:
         sim.tick()
     for _ in range(40):
@@ -135,10 +135,11 @@ def test_the_feed_forward_is_weighed_by_what_the_filter_knows_of_the_velocity():
     np.testing.assert_array_equal(ctrl._v_ff(), v)
 
 
-def test_render_start_up_at_two_pixels_keeps_the_target():
-    """Render vision, 2 px, seed 6: with the feed-forward weighed by its uncertainty the run is
-    not lost within its 3 s (the whole estimate fed forward turned the arm until the target's
-    template no longer matched, docs/hardware.md)."""
+def test_render_start_up_at_two_pixels_keeps_the_target_with_ff_shrink():
+    """Render vision, 2 px, seed 6: with the feed-forward weighed by its uncertainty (ff_shrink,
+    off by default) the run is not lost within its 3 s; with the whole estimate fed forward
+    (the default) the arm turns until the target's template no longer matches
+    (docs/hardware.md)."""
     res = {}
     for shrink in (True, False):
         run = RunConfig(duration=3.0, seed=6).with_(vision="render", noise_px=2.0, ff_shrink=shrink)
