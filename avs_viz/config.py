@@ -159,7 +159,7 @@ class ControllerConfig:
     ff_restart_gate: float = 4.0
     ff_imm_switch: float = 0.02
     ff_fill: bool = True
-    ff_shrink: bool = True
+    ff_shrink: bool = False
 
     def __post_init__(self):
         _check(self.mode in MODES, f"unknown mode {self.mode!r}; choose one of {', '.join(MODES)}")

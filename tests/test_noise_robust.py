@@ -117,7 +117,7 @@ def test_without_ff_fill_the_vstif_is_judged_by_the_jacobian_and_used_at_speed()
 
 
 def test_the_feed_forward_is_weighed_by_what_the_filter_knows_of_the_velocity():
-    """ff_shrink: v v^2 / (v^2 + c var) per coordinate, the variance being the IMM's mixture
+    """ff_shrink: v v^2 / (v^2 + var) per coordinate, the variance being the IMM's mixture
     variance of its velocity (written out here from the two models' states); off, v whole."""
     sim = Simulation(RunConfig(duration=3.0, seed=1).with_(vision="geometric", noise_px=1.0, ff_shrink=True))
     while not sim.tracking:
@@ -129,17 +129,17 @@ def test_the_feed_forward_is_weighed_by_what_the_filter_knows_of_the_velocity():
     v = f.velocity
     var = sum(f.mu[j] * (f._Pj[j, :, 1, 1] + (f._xj[j, :, 1] - v) ** 2) for j in range(2))
     np.testing.assert_allclose(f.velocity_variance, var, rtol=1e-12)
-    c = ctrl.FF_SHRINK_SCALE
-    np.testing.assert_allclose(ctrl._v_ff(), v * v * v / (v * v + c * var), rtol=1e-12)
+    np.testing.assert_allclose(ctrl._v_ff(), v * v * v / (v * v + var), rtol=1e-12)
     assert np.abs(ctrl._v_ff()).max() < np.abs(v).max()
     ctrl.config = dataclasses.replace(ctrl.config, ff_shrink=False)
     np.testing.assert_array_equal(ctrl._v_ff(), v)
 
 
 def test_render_start_up_at_two_pixels_keeps_the_target_with_ff_shrink():
-    """Render vision, 2 px, seed 6: with the feed-forward weighed by its uncertainty (ff_shrink)
-    the run is not lost within its 3 s; with the whole estimate fed forward the arm turns until
-    the target's template no longer matches (docs/controller_hardware.md Sec. 3)."""
+    """Render vision, 2 px, seed 6: with the feed-forward weighed by its uncertainty (ff_shrink,
+    off by default) the run is not lost within its 3 s; with the whole estimate fed forward
+    (the default) the arm turns until the target's template no longer matches
+    (docs/hardware.md)."""
     res = {}
     for shrink in (True, False):
         run = RunConfig(duration=3.0, seed=6).with_(vision="render", noise_px=2.0, ff_shrink=shrink)

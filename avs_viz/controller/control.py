@@ -435,8 +435,7 @@ class AVSController:
     def _v_ff(self) -> np.ndarray:
         """The target's image velocity to feed forward [px/s], (m,): the filter's estimate ``v``,
         with ``ff_shrink`` weighed by what the filter knows of it, per coordinate
-        :math:`v \\, v^2 / (v^2 + c \\sigma_v^2)` (:math:`\\sigma_v^2` the IMM's velocity variance,
-        ``c = FF_SHRINK_SCALE``; the
+        :math:`v \\, v^2 / (v^2 + \\sigma_v^2)` (:math:`\\sigma_v^2` the IMM's velocity variance; the
         Wiener weight of a signal of power :math:`v^2` in noise :math:`\\sigma_v^2`): a velocity
         the filter is sure of is fed forward whole, one of the size of its noise mostly not."""
         v = self.filter.velocity
@@ -445,12 +444,8 @@ class AVSController:
             return v
         v2 = v * v
         with np.errstate(invalid="ignore", divide="ignore"):
-            w = np.where(v2 > 0, v2 / (v2 + self.FF_SHRINK_SCALE * var), 0.0)
+            w = np.where(v2 > 0, v2 / (v2 + var), 0.0)
         return v * w
-
-    #: the share of the IMM's velocity variance the feed-forward's weight counts (the mixture
-    #: variance is large right after a reversal, when the two models disagree)
-    FF_SHRINK_SCALE = 0.25
 
     #: ticks the target-motion estimate is kept without a VSTIF before it is dropped (ff_fill off)
     COAST_TICKS = 15
