@@ -469,14 +469,7 @@ class Simulation:
         settings allow) bounds the exploration: past it the run raises ``AVSError``."""
         t0 = time.perf_counter()
         if max_explore_ticks is None:
-            c, n = self.run_config.controller, self.world.n_joints
-            per_flush = c.latency_ticks + 2
-            longest = (
-                c.explore_cycles * 2 * n
-                + (c.explore_max_cycles - c.explore_cycles) * 2 * n * (1 + AVSController.EXPLORE_DWELL)
-                + c.explore_max_cycles * per_flush
-            )
-            max_explore_ticks = 3 * longest
+            max_explore_ticks = 3 * self.controller.longest_exploration_ticks()
         while not self.tracking:
             self.tick()
             if self.tick_count > max_explore_ticks:

@@ -169,3 +169,10 @@ def test_the_explorations_standard_error_is_the_spread_of_its_estimate():
     th = exploration_moves(7, 0.01)
     assert jacobian_from_exploration(th, th @ J_true.T, with_error=True)[1] < 1e-10
     assert jacobian_from_exploration(np.eye(7) * 0.01, np.zeros((7, 4)), with_error=True)[1] == np.inf
+
+
+def test_held_exploration_moves_are_the_moves_with_still_ticks_between():
+    moves, held = exploration_moves(3, 0.04), exploration_moves(3, 0.04, hold=2)
+    assert held.shape == (18, 3)
+    np.testing.assert_array_equal(held[::3], moves)  # each move, then two ticks without one
+    assert not held[1::3].any() and not held[2::3].any()

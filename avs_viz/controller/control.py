@@ -334,9 +334,7 @@ class AVSController:
             # the images are too noisy for the steps taken: another cycle before J0 is trusted,
             # its steps twice as long and each held for EXPLORE_DWELL ticks (a lagging or
             # acceleration-bound drive reaches the pose, and the pose is seen more than once)
-            more = exploration_moves(self.n, 2.0 * c.explore_step)
-            hold = np.zeros((len(more), self.EXPLORE_DWELL, self.n))
-            more = np.concatenate([more[:, None, :], hold], axis=1).reshape(-1, self.n)
+            more = exploration_moves(self.n, 2.0 * c.explore_step, hold=self.EXPLORE_DWELL)
             self._moves = np.vstack([self._moves, more])
             self._cycles += 1
             self._flush = 0
@@ -359,6 +357,16 @@ class AVSController:
 
     #: ticks each step of an exploration cycle past ``explore_cycles`` is held
     EXPLORE_DWELL = 2
+
+    def longest_exploration_ticks(self) -> int:
+        """The ticks an exploration takes at most with these settings, if it does not restart:
+        ``explore_max_cycles`` cycles, those past ``explore_cycles`` with held steps, each
+        followed by the pipeline's flush."""
+        c = self.config
+        base = len(exploration_moves(self.n, c.explore_step))
+        held = len(exploration_moves(self.n, c.explore_step, hold=self.EXPLORE_DWELL))
+        extra = c.explore_max_cycles - c.explore_cycles
+        return c.explore_cycles * base + extra * held + c.explore_max_cycles * (c.latency_ticks + 2)
 
     def _track(self, obs: Observation) -> np.ndarray:
         c = self.config

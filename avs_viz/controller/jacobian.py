@@ -177,18 +177,20 @@ def make_estimator(config: ControllerConfig, J0: np.ndarray) -> JacobianEstimato
     raise ConfigError(f"unknown Jacobian estimator {config.estimator!r}; choose 'rls' or 'broyden'")
 
 
-def exploration_moves(n: int, step: float) -> np.ndarray:
-    """Joint displacements for the initial exploration: ``+step`` then ``-step`` on each joint.
+def exploration_moves(n: int, step: float, hold: int = 0) -> np.ndarray:
+    """Joint displacements for the initial exploration: ``+step`` then ``-step`` on each joint,
+    each followed by ``hold`` ticks without a move.
 
-    Returns an array (2n, n); applying the rows in order returns the arm to where it began.
+    Returns an array (2n (1 + hold), n); applying the rows in order returns the arm to where it
+    began.
     """
     if not step > 0:
         raise ConfigError(f"exploration step must be positive, got {step}")
-    moves = np.zeros((2 * n, n))
+    moves = np.zeros((2 * n, 1 + hold, n))
     for j in range(n):
-        moves[2 * j, j] = step
-        moves[2 * j + 1, j] = -step
-    return moves
+        moves[2 * j, 0, j] = step
+        moves[2 * j + 1, 0, j] = -step
+    return moves.reshape(-1, n)
 
 
 def jacobian_from_exploration(

@@ -143,9 +143,9 @@ class LandmarkQualifier:
         # a suspect's residual keeps its direction: its running mean stands out from what its
         # own running mean square would leave of white noise (|mean|^2 ~ alpha/(2 - alpha) ms),
         # not just from zero (under pixel noise every landmark's mean is of the noise's size)
-        ms = (1 - self.DRIFT_ALPHA) * self.resid_ms[idx] + self.DRIFT_ALPHA * (signed * signed).sum(axis=1)  # (n,)
-        self.resid_ms[idx] = ms
         a = self.DRIFT_ALPHA
+        ms = (1 - a) * self.resid_ms[idx] + a * (signed * signed).sum(axis=1)  # (n,)
+        self.resid_ms[idx] = ms
         suspect2 = max(self.DRIFT_FLOOR_PX**2, self.SUSPECT_RATIO**2 * a / (2 - a) * ms[worst])
         if norms[worst] ** 2 > suspect2 and n_kept > min_lm + 1:
             without = kept.copy()
