@@ -76,7 +76,10 @@ class ControllerConfig:
         p0, trace_max: RLS initial covariance scale and bound on trace(P) [1/rad^2].
         damping: damped pseudo-inverse, ``lambda = damping * sigma_max(J)``.
         u_max: joint-speed clamp as a fraction of each joint's velocity limit.
-        null_gain: gain of the null-space pull towards the posture at the start [1/s].
+        null_gain: gain of the null-space pull towards the posture at the start [1/s]; 2/s
+            holds the 7-joint arm's redundant directions within 0.5 s, where the noise in the
+            commands would otherwise turn the cameras until the tracker's templates no longer
+            match (``docs/controller_hardware.md`` Sec. 3).
         latency_ticks: ticks between an image and the command it produces; the controller
             predicts the feature across them (its own pending commands and, in extended
             mode, the target's motion).
@@ -138,7 +141,7 @@ class ControllerConfig:
     trace_max: float = 1e4
     damping: float = 0.1
     u_max: float = 0.9
-    null_gain: float = 0.5
+    null_gain: float = 2.0
     latency_ticks: int = 1
     ff_meas_noise_px: float = 0.5
     ff_accel_px_s2: float = 300.0

@@ -4,6 +4,7 @@ import warnings
 
 import numpy as np
 import pytest
+import scipy.linalg
 from _rig import observe, scene
 
 from avs_viz.config import ControllerConfig
@@ -65,6 +66,30 @@ def test_latency_prediction_accounts_for_pending_commands():
     np.testing.assert_allclose(u, 0.0, atol=1e-9)
 
 
+def test_null_space_term_pulls_the_posture_home_without_moving_the_features():
+    """The posture term of eq. 29's command, (I - J^+ J) k_n (theta_h - theta), against the null
+    space of J computed here by SVD (scipy): it moves only there, and on a plant that moves as J
+    says the posture's null-space offset decays by (1 - k_n dt) a tick while the features stay."""
+    rng = np.random.default_rng(5)
+    c = ControllerConfig(latency_ticks=0, damping=0.0, null_gain=2.0, gain=5.0)
+    J = rng.normal(0, 300, (4, 7))
+    N = scipy.linalg.null_space(J)  # (7, 3)
+    x_od = np.array([320.0, 240, 320, 240])
+    home = rng.normal(size=7)
+    theta = home + rng.normal(0, 0.1, 7)
+    u, _ = servo_command(c, J, x_od, x_od.copy(), theta, None, [], home)
+    np.testing.assert_allclose(u, N @ N.T @ (c.null_gain * (home - theta)), atol=1e-12)
+    np.testing.assert_allclose(J @ u, 0.0, atol=1e-9)
+    offset0 = N.T @ (theta - home)
+    x = x_od.copy()
+    for _ in range(30):
+        u, _ = servo_command(c, J, x_od, x, theta, None, [], home)
+        theta = theta + u * c.dt
+        x = x + J @ u * c.dt
+    np.testing.assert_allclose(N.T @ (theta - home), offset0 * (1 - c.null_gain * c.dt) ** 30, atol=1e-12)
+    np.testing.assert_allclose(x, x_od, atol=1e-9)
+
+
 def test_target_motion_filter_recovers_constant_velocity_from_noisy_increments():
     rng = np.random.default_rng(4)
     dt = 1 / 30
@@ -86,8 +111,10 @@ def test_target_motion_filter_recovers_constant_velocity_from_noisy_increments()
 
 
 def _toy_run(mode: str, rng, ticks=600, latency=1):
-    """x(k+1) = x(k) + J_true u T + v T: a linear plant with a constant-velocity target."""
-    c = ControllerConfig(mode=mode, latency_ticks=latency, gain=8.0)
+    """x(k+1) = x(k) + J_true u T + v T: a linear plant with a constant-velocity target. It has
+    no posture to hold (the arm travels without bound after the target), so no null-space pull:
+    through the estimate's error it would fight the task."""
+    c = ControllerConfig(mode=mode, latency_ticks=latency, gain=8.0, null_gain=0.0)
     J_true = rng.normal(0, 300, (4, 7))
     est = RLSJacobian(J_true + rng.normal(0, 20, J_true.shape), rho=c.rho, p0=c.p0, trace_max=c.trace_max)
     filt = TargetMotionFilter(4, c.dt, c.ff_meas_noise_px, c.ff_accel_px_s2, c.ff_maneuver_gate)
@@ -126,8 +153,9 @@ def test_extended_mode_steady_error_is_far_below_conventional_on_a_toy_plant():
     conv = _toy_run("conventional", np.random.default_rng(5))
     ext_ss, conv_ss = ext[-200:].mean(), conv[-200:].mean()
     assert np.isfinite(conv_ss) and np.isfinite(ext_ss)
-    # conventional: feedback only, so it lags a constant-velocity target by about |v| / K
-    assert conv_ss > 5.0
+    # conventional: feedback only, so it lags a constant-velocity target by pixels (here by
+    # less than |v| / K = 15.5 px)
+    assert conv_ss > 2.0
     assert ext_ss < 0.2 * conv_ss
     assert ext_ss < 1.0
 

@@ -135,14 +135,17 @@ def test_the_feed_forward_is_weighed_by_what_the_filter_knows_of_the_velocity():
     np.testing.assert_array_equal(ctrl._v_ff(), v)
 
 
-def test_render_start_up_at_two_pixels_keeps_the_target_with_ff_shrink():
-    """Render vision, 2 px, seed 6: with the feed-forward weighed by its uncertainty (ff_shrink,
-    off by default) the run is not lost within its 3 s; with the whole estimate fed forward
-    (the default) the arm turns until the target's template no longer matches
-    (docs/hardware.md)."""
+def test_render_start_up_at_two_pixels_keeps_the_target():
+    """Render vision, 2 px, seed 6: with the default null-space pull towards the start posture
+    (null_gain 2/s) the run is not lost within its 3 s. At 0.5/s the noise-driven commands turn
+    the arm along its redundant directions until the target's template no longer matches, unless
+    the feed-forward is weighed by its uncertainty (ff_shrink, off by default; docs/hardware.md)."""
     res = {}
-    for shrink in (True, False):
+    for null_gain, shrink in ((None, False), (0.5, False), (0.5, True)):
         run = RunConfig(duration=3.0, seed=6).with_(vision="render", noise_px=2.0, ff_shrink=shrink)
-        res[shrink] = Simulation(run).run()
-    assert not res[True].lost
-    assert res[False].lost  # the check can fail
+        if null_gain is not None:
+            run = run.with_(null_gain=null_gain)
+        res[null_gain, shrink] = Simulation(run).run()
+    assert not res[None, False].lost
+    assert res[0.5, False].lost  # the check can fail
+    assert not res[0.5, True].lost
