@@ -490,26 +490,45 @@ def _worker_start() -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
-@functools.cache
-def provenance() -> tuple[str, str | None]:
-    """``(package version, git commit)`` of the code this process runs (commit None outside a checkout)."""
-    from . import __version__
-
-    commit = None
+def git_commit(path: Path) -> str | None:
+    """The commit checked out at ``path`` (a directory in a git checkout), with ``-dirty`` appended
+    when tracked files under ``path`` differ from it (``git describe --dirty``'s mark): rows made by
+    code that no commit holds say so. None outside a checkout or without git."""
     try:
-        p = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            cwd=Path(__file__).resolve().parent,
+        head = subprocess.run(
+            ["git", "rev-parse", "HEAD"], cwd=path, capture_output=True, text=True, timeout=10, check=False
+        )
+        if head.returncode != 0 or not head.stdout.strip():
+            return None
+        status = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no", "--", "."],
+            cwd=path,
             capture_output=True,
             text=True,
             timeout=10,
             check=False,
         )
-        if p.returncode == 0:
-            commit = p.stdout.strip() or None
     except (OSError, subprocess.SubprocessError):
-        pass
-    return __version__, commit
+        return None
+    dirty = status.returncode != 0 or bool(status.stdout.strip())
+    return head.stdout.strip() + ("-dirty" if dirty else "")
+
+
+def _commit_label(commit: str | None) -> str:
+    """A row's ``commit`` for a report: its first 10 digits, and whether the package had changes."""
+    if not commit:
+        return "no commit"
+    return commit[:10] + (" with uncommitted changes to the package" if commit.endswith("-dirty") else "")
+
+
+@functools.cache
+def provenance() -> tuple[str, str | None]:
+    """``(package version, git commit)`` of the code this process runs: the commit of the package's
+    checkout, ``-dirty`` when the package's files differ from it (:func:`git_commit`); None outside a
+    checkout."""
+    from . import __version__
+
+    return __version__, git_commit(Path(__file__).resolve().parent)
 
 
 TRACE_VECTORS = ("x_true", "x_meas", "x_prime", "x_prime_true", "u", "theta")
@@ -1017,12 +1036,12 @@ def write_report(study: Study, out: str | os.PathLike, rows: dict | None = None)
         lines += [
             "",
             "**These rows mix code versions:** "
-            + "; ".join(f"{v} at {c[:10] if c else 'no commit'} ({count[(v, c)]} runs)" for v, c in prov)
+            + "; ".join(f"{v} at {_commit_label(c)} ({count[(v, c)]} runs)" for v, c in prov)
             + ".",
         ]
     elif prov:
         v, c = prov[0]
-        lines += ["", f"Code: avs-viz {v}" + (f" at commit {c[:10]}." if c else " (not a git checkout).")]
+        lines += ["", f"Code: avs-viz {v}" + (f" at commit {_commit_label(c)}." if c else " (not a git checkout).")]
     lines += [
         "",
         (

@@ -309,18 +309,18 @@ def test_traces_and_rerun_by_key(tmp_path):
 def test_report_is_made_from_the_rows_alone(tmp_path):
     s = st.parse_study(TINY.replace("seeds = 2", "seeds = 1"))
     st.run_study(s, tmp_path, jobs=1)
-    before = (tmp_path / "runs.jsonl").read_text()
     (tmp_path / "report.md").unlink()
     (tmp_path / "mean_error_px-vs-speed-by-mode.png").unlink()
     rows = _lines(tmp_path)
     rows[0]["commit"] = "0" * 40  # as if one run had been made at another commit
-    (tmp_path / "runs.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows))
+    before = "".join(json.dumps(r) + "\n" for r in rows)
+    (tmp_path / "runs.jsonl").write_text(before)
     p = _app("--report", "--out", str(tmp_path))  # the study copy in the folder
     assert p.returncode == 0, p.stderr
     md = (tmp_path / "report.md").read_text()
     assert "4 of 4 runs done" in md and "mix code versions" in md
     assert (tmp_path / "mean_error_px-vs-speed-by-mode.png").exists()
-    assert len((tmp_path / "runs.jsonl").read_text()) == len(before)
+    assert (tmp_path / "runs.jsonl").read_text() == before  # the report writes no row
 
 
 def test_two_axes_draw_a_heat_map_of_ratios(tmp_path):
@@ -469,3 +469,34 @@ def test_an_infinite_setting_is_kept_as_the_text_the_cli_reads():
     assert r.settings["accel_limit"] == "inf" and r.settings["servo_lag"] == 30.0
     json.dumps(r.settings, allow_nan=False)  # strict JSON
     assert st.config_from_settings(r.settings) == st.config_from_settings(dict(r.settings, accel_limit=float("inf")))
+
+
+def test_rows_made_by_code_no_commit_holds_say_so(tmp_path):
+    """git_commit: the checked-out commit (as git itself gives it), ``-dirty`` once a tracked file
+    under the directory changes, clean again when the change is committed; None outside a checkout."""
+    if subprocess.run(["git", "--version"], capture_output=True).returncode != 0:
+        pytest.skip("no git")
+    assert st.git_commit(tmp_path) is None
+    env = {**os.environ, "GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@t", "GIT_COMMITTER_NAME": "t"}
+    env["GIT_COMMITTER_EMAIL"] = "t@t"
+
+    def git(*args):
+        return subprocess.run(["git", *args], cwd=tmp_path, env=env, capture_output=True, text=True, check=True)
+
+    pkg = tmp_path / "pkg"
+    pkg.mkdir()
+    (pkg / "a.py").write_text("x = 1\n")
+    (tmp_path / "notes.md").write_text("a\n")
+    git("init", "-q")
+    git("add", ".")
+    git("commit", "-q", "-m", "one")
+    head = git("rev-parse", "HEAD").stdout.strip()
+    assert st.git_commit(pkg) == head
+    (tmp_path / "notes.md").write_text("b\n")  # outside the package: its code is still the commit's
+    (pkg / "new.py").write_text("y = 2\n")  # untracked: not imported by anything the commit holds
+    assert st.git_commit(pkg) == head
+    (pkg / "a.py").write_text("x = 2\n")
+    assert st.git_commit(pkg) == head + "-dirty"
+    assert st._commit_label(head + "-dirty") == head[:10] + " with uncommitted changes to the package"
+    git("commit", "-q", "-am", "two")
+    assert st.git_commit(pkg) == git("rev-parse", "HEAD").stdout.strip()
