@@ -77,9 +77,13 @@ class ControllerConfig:
         damping: damped pseudo-inverse, ``lambda = damping * sigma_max(J)``.
         u_max: joint-speed clamp as a fraction of each joint's velocity limit.
         null_gain: gain of the null-space pull towards the posture at the start [1/s]; 2/s
-            holds the 7-joint arm's redundant directions within 0.5 s, where the noise in the
-            commands would otherwise turn the cameras until the tracker's templates no longer
-            match (``docs/controller_hardware.md`` Sec. 3).
+            (a time constant of 0.5 s) holds the 7-joint arm's redundant directions, along which
+            the noise in the commands would otherwise turn the cameras until the tracker's
+            templates no longer match (``docs/controller_hardware.md`` Sec. 3).
+        null_speed_max: bound on the null-space pull's joint speed [rad/s] (the largest joint's;
+            ``inf``: none): within ``null_speed_max / null_gain`` (0.15 rad) of the posture the pull
+            is linear, beyond it the posture is brought back at this speed, so that a posture gone
+            far does not command speeds that the estimate's error turns into image motion.
         latency_ticks: ticks between an image and the command it produces; the controller
             predicts the feature across them (its own pending commands and, in extended
             mode, the target's motion).
@@ -126,9 +130,9 @@ class ControllerConfig:
             VSTIF is judged against ``J dtheta``, as before this setting.
         ff_shrink: ``imm``: feed the target's velocity forward weighed by what the filter knows
             of it, ``v v^2 / (v^2 + var(v))`` per coordinate (``AVSController._v_ff``), also in
-            the VSTIF's plausibility check; ``False`` (the default): the estimate whole. On keeps
-            the render start-up at 2 px (seeds 6 and 15 of 20) but costs the ideal Table 1 up to
-            0.11 px at 150-300 mm/s (``docs/controller_hardware.md`` Sec. 3).
+            the VSTIF's plausibility check; ``False`` (the default): the estimate whole. With
+            ``null_gain`` 0.5 it kept the render start-up at 2 px (seeds 6 and 15 of 20) but cost
+            the ideal Table 1 up to 0.11 px at 150-300 mm/s (``docs/controller_hardware.md`` Sec. 3).
     """
 
     mode: str = "extended"
@@ -142,6 +146,7 @@ class ControllerConfig:
     damping: float = 0.1
     u_max: float = 0.9
     null_gain: float = 2.0
+    null_speed_max: float = 0.3
     latency_ticks: int = 1
     ff_meas_noise_px: float = 0.5
     ff_accel_px_s2: float = 300.0
@@ -200,6 +205,10 @@ class ControllerConfig:
         _check(self.damping >= 0, f"damping must be >= 0, got {self.damping}")
         _check(0 < self.u_max <= 1, f"u_max must be in (0, 1], got {self.u_max}")
         _check(self.null_gain >= 0, f"null_gain must be >= 0, got {self.null_gain}")
+        _check(
+            isinstance(self.null_speed_max, (int, float)) and self.null_speed_max > 0,
+            f"null_speed_max must be > 0 (inf: no bound), got {self.null_speed_max!r}",
+        )
         _check(
             isinstance(self.latency_ticks, int) and 0 <= self.latency_ticks <= 30,
             f"latency must be a whole number of ticks from 0 to 30, got {self.latency_ticks!r}",

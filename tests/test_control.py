@@ -1,5 +1,7 @@
 """The control law (eq. 29), its guards, and closed-loop behaviour on a linear toy plant."""
 
+import dataclasses
+import math
 import warnings
 
 import numpy as np
@@ -71,7 +73,7 @@ def test_null_space_term_pulls_the_posture_home_without_moving_the_features():
     space of J computed here by SVD (scipy): it moves only there, and on a plant that moves as J
     says the posture's null-space offset decays by (1 - k_n dt) a tick while the features stay."""
     rng = np.random.default_rng(5)
-    c = ControllerConfig(latency_ticks=0, damping=0.0, null_gain=2.0, gain=5.0)
+    c = ControllerConfig(latency_ticks=0, damping=0.0, null_gain=2.0, null_speed_max=math.inf, gain=5.0)
     J = rng.normal(0, 300, (4, 7))
     N = scipy.linalg.null_space(J)  # (7, 3)
     x_od = np.array([320.0, 240, 320, 240])
@@ -88,6 +90,14 @@ def test_null_space_term_pulls_the_posture_home_without_moving_the_features():
         x = x + J @ u * c.dt
     np.testing.assert_allclose(N.T @ (theta - home), offset0 * (1 - c.null_gain * c.dt) ** 30, atol=1e-12)
     np.testing.assert_allclose(x, x_od, atol=1e-9)
+    # far from the posture the pull keeps its direction at a bounded speed (its largest joint's)
+    far = home + 0.5 * (theta - home) / np.abs(theta - home).max()  # 0.5 rad off at most: 1 rad/s unbounded
+    bounded = dataclasses.replace(c, null_speed_max=0.3)
+    u, _ = servo_command(bounded, J, x_od, x_od.copy(), far, None, [], home)
+    np.testing.assert_allclose(u, N @ N.T @ (0.3 * (home - far) / np.abs(home - far).max()), atol=1e-12)
+    near = home + 0.1 * (theta - home) / np.abs(theta - home).max()  # 0.2 rad/s: within the bound
+    u_near, _ = servo_command(bounded, J, x_od, x_od.copy(), near, None, [], home)
+    np.testing.assert_allclose(u_near, N @ N.T @ (2.0 * (home - near)), atol=1e-12)
 
 
 def test_target_motion_filter_recovers_constant_velocity_from_noisy_increments():
@@ -171,9 +181,13 @@ def test_controller_config_rejects_bad_values():
         dict(latency_ticks=1.5),
         dict(gain=float("nan")),
         dict(u_max=0),
+        dict(null_speed_max=0.0),
+        dict(null_speed_max=float("nan")),
+        dict(null_speed_max="fast"),
     ):
         with pytest.raises(ConfigError):
             ControllerConfig(**bad)
+    assert ControllerConfig(null_speed_max=math.inf).null_speed_max == math.inf  # no bound
 
 
 # ----------------------------------------------------------------------------- the controller's guards

@@ -9,6 +9,7 @@ must be longer than that).
 import csv
 import json
 import os
+import shutil
 import signal
 import subprocess
 import sys
@@ -471,32 +472,42 @@ def test_an_infinite_setting_is_kept_as_the_text_the_cli_reads():
     assert st.config_from_settings(r.settings) == st.config_from_settings(dict(r.settings, accel_limit=float("inf")))
 
 
-def test_rows_made_by_code_no_commit_holds_say_so(tmp_path):
-    """git_commit: the checked-out commit (as git itself gives it), ``-dirty`` once a tracked file
-    under the directory changes, clean again when the change is committed; None outside a checkout."""
-    if subprocess.run(["git", "--version"], capture_output=True).returncode != 0:
+def test_rows_made_by_code_no_commit_holds_say_so(tmp_path, monkeypatch):
+    """git_commit: the checked-out commit (as git itself gives it); ``-dirty-<digest>`` once a
+    tracked file under the directory changes, a different digest for a different change; clean
+    again when the change is committed; None outside a checkout and for a folder it does not track."""
+    if shutil.which("git") is None:
         pytest.skip("no git")
+    monkeypatch.setenv("GIT_CEILING_DIRECTORIES", str(tmp_path.parent))  # tmp_path in no outer checkout
     assert st.git_commit(tmp_path) is None
-    env = {**os.environ, "GIT_AUTHOR_NAME": "t", "GIT_AUTHOR_EMAIL": "t@t", "GIT_COMMITTER_NAME": "t"}
-    env["GIT_COMMITTER_EMAIL"] = "t@t"
+    for k in ("AUTHOR", "COMMITTER"):
+        monkeypatch.setenv(f"GIT_{k}_NAME", "t")
+        monkeypatch.setenv(f"GIT_{k}_EMAIL", "t@t")
 
     def git(*args):
-        return subprocess.run(["git", *args], cwd=tmp_path, env=env, capture_output=True, text=True, check=True)
+        return subprocess.run(["git", *args], cwd=tmp_path, capture_output=True, text=True, check=True)
 
-    pkg = tmp_path / "pkg"
+    pkg, ignored = tmp_path / "pkg", tmp_path / "venv" / "pkg"
     pkg.mkdir()
+    ignored.mkdir(parents=True)
     (pkg / "a.py").write_text("x = 1\n")
+    (ignored / "a.py").write_text("x = 1\n")  # an installed copy in an ignored folder
+    (tmp_path / ".gitignore").write_text("venv/\n")
     (tmp_path / "notes.md").write_text("a\n")
     git("init", "-q")
     git("add", ".")
     git("commit", "-q", "-m", "one")
     head = git("rev-parse", "HEAD").stdout.strip()
     assert st.git_commit(pkg) == head
+    assert st.git_commit(ignored) is None
     (tmp_path / "notes.md").write_text("b\n")  # outside the package: its code is still the commit's
     (pkg / "new.py").write_text("y = 2\n")  # untracked: not imported by anything the commit holds
     assert st.git_commit(pkg) == head
     (pkg / "a.py").write_text("x = 2\n")
-    assert st.git_commit(pkg) == head + "-dirty"
-    assert st._commit_label(head + "-dirty") == head[:10] + " with uncommitted changes to the package"
+    one = st.git_commit(pkg)
+    assert one.startswith(head + "-dirty-") and len(one) == len(head) + 15
+    assert st._commit_label(one) == f"{head[:10]} with uncommitted changes to the package ({one[-8:]})"
+    (pkg / "a.py").write_text("x = 3\n")
+    assert st.git_commit(pkg) not in (one, head) and st.git_commit(pkg).startswith(head + "-dirty-")
     git("commit", "-q", "-am", "two")
     assert st.git_commit(pkg) == git("rev-parse", "HEAD").stdout.strip()

@@ -574,13 +574,15 @@ def servo_command(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The control law of eq. 29 with latency prediction and a null-space posture term.
 
-    .. math:: u = \\hat J^+ (K (x_{od} - x_{pred}) - \\dot x'_{ro}) + (I - \\hat J^+ \\hat J) k_n (\\theta_h - \\theta)
+    .. math:: u = \\hat J^+ (K (x_{od} - x_{pred}) - \\dot x'_{ro}) + (I - \\hat J^+ \\hat J) w, \\quad
+              w = k_n (\\theta_h - \\theta) \\min(1, w_{max} / \\|k_n (\\theta_h - \\theta)\\|_\\infty)
 
     where :math:`x_{pred} = x_o + \\sum_i \\hat J u_i T + N T \\dot x'_{ro}` is the feature
     predicted to the moment the command takes effect (``u_i`` the ``N`` commands in flight,
-    ``N`` = latency ticks), ``K = gain * I`` and :math:`\\hat J^+` the damped pseudo-inverse
-    (:func:`damped_pinv`). With the drive identified (``ahead``, :class:`~.predictor.DriveModel`)
-    the told pipeline gives way to what the controller measured:
+    ``N`` = latency ticks), ``K = gain * I``, :math:`\\hat J^+` the damped pseudo-inverse
+    (:func:`damped_pinv`) and the posture pull ``w`` bounded to ``w_max = null_speed_max``.
+    With the drive identified (``ahead``, :class:`~.predictor.DriveModel`) the told pipeline
+    gives way to what the controller measured:
     :math:`x_{pred} = x_o + \\hat J \\Delta\\theta_{ahead} + H \\dot x'_{ro}`, the joint motion
     still to come from the commands in flight and the mean delay ``H`` of the new command's effect.
 
@@ -624,6 +626,9 @@ def servo_command(
     u = J_pinv @ (c.gain * (x_od - x_pred) - v)
     if c.null_gain > 0 and home is not None:
         w = c.null_gain * (home - theta)  # (n,)
+        w_max = np.abs(w).max()
+        if w_max > c.null_speed_max:  # a far posture is pulled back at a bounded speed
+            w *= c.null_speed_max / w_max
         u += w - J_pinv @ (J @ w)  # (I - J^+ J) w
     return u, v
 
