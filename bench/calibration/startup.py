@@ -8,8 +8,15 @@ Each cell is 20 seeds (``--seeds``) of the run
 ``--mode extended`` the default). A run *starts* when it raises no error (the command would
 exit 0); it is *not lost* when ``RunResult.lost`` is false (no tracking tick without the
 target). Printed per cell: started / not lost out of the seeds, the runs that tracked some
-ticks as conventional AVS waiting for a calibration (``uncalibrated_ticks > 0``), and the
-median ``calibration_residual_px``.
+ticks as conventional AVS waiting for a calibration (``uncalibrated_ticks > 0``), the
+median ``calibration_residual_px``, and the median *posture* offset: at the end of the run,
+the largest joint's distance from the start posture [rad] (the world's joint values: an
+evaluation figure, as the tracking error is), which the noise-driven commands grow along the
+arm's redundant directions (``docs/hardware.md``, Start-up).
+
+``--set KEY=VALUE`` (repeatable) changes a ``RunConfig`` setting by its field name, e.g.
+``--set null_gain=0.5 --set null_speed_max=inf`` for the posture pull of before; seeds are
+``--first-seed`` (0) and on.
 
 ``--calibration`` picks how the run calibrates:
 
@@ -21,9 +28,9 @@ median ``calibration_residual_px``.
 - ``exact``: noise-free marks from the world's truth (a diagnosis only: which losses are
   not the calibration's).
 
-    .venv/bin/python bench/calibration/startup.py [--seeds 20] [--noises 0.3 1 2 3]
+    .venv/bin/python bench/calibration/startup.py [--seeds 20] [--first-seed 0] [--noises 0.3 1 2 3]
         [--visions render geometric] [--scenes default paper] [--calibration pooled ...]
-        [--jobs 2] [--json out.json]
+        [--set KEY=VALUE ...] [--jobs 2] [--json out.json]
 
 Timings are not measured here (``bench/run.py``); the machine's load does not change the counts.
 """
@@ -83,16 +90,39 @@ def command(scene: str, vision: str, noise: float, seed: int, duration: float) -
     return argv
 
 
+def setting(text: str) -> tuple[str, object]:
+    """``KEY=VALUE`` of ``--set``: the value as an int, a float (``inf`` too), a bool or the text."""
+    key, eq, value = text.partition("=")
+    if not eq or not key:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    for kind in (int, float):
+        try:
+            return key, kind(value)
+        except ValueError:
+            pass
+    return key, {"true": True, "false": False}.get(value.lower(), value)
+
+
 def run_one(job: tuple) -> dict:
-    """One run: ``started``, ``lost``, ``uncalibrated_ticks``, ``calibration_residual_px``, ``error``."""
-    calibration, scene, vision, noise, seed, duration = job
+    """One run: ``started``, ``lost``, ``uncalibrated_ticks``, ``calibration_residual_px``,
+    ``posture_rad``, ``error``."""
+    calibration, scene, vision, noise, seed, duration, changes = job
     warnings.simplefilter("ignore")  # a noisy mark near the border: from_correspondences warns
     row = dict(calibration=calibration, scene=scene, vision=vision, noise_px=noise, seed=seed)
     try:
         run = run_config_from_args(build_parser().parse_args(command(scene, vision, noise, seed, duration)))
-        res = SIMULATIONS[calibration](run, camera_thread=False).run()
+        sim = SIMULATIONS[calibration](run.with_(**changes), camera_thread=False)
+        res = sim.run()
     except AVSError as e:
-        return {**row, "started": False, "lost": None, "uncalibrated_ticks": None, "residual": None, "error": str(e)}
+        return {
+            **row,
+            "started": False,
+            "lost": None,
+            "uncalibrated_ticks": None,
+            "residual": None,
+            "posture_rad": None,
+            "error": str(e),
+        }
     residual = res.calibration_residual_px
     return {
         **row,
@@ -100,6 +130,7 @@ def run_one(job: tuple) -> dict:
         "lost": bool(res.lost),
         "uncalibrated_ticks": int(res.uncalibrated_ticks),
         "residual": None if not np.isfinite(residual) else float(residual),
+        "posture_rad": float(np.abs(sim.world.q - sim.world.q0).max()),
         "error": None,
     }
 
@@ -107,6 +138,7 @@ def run_one(job: tuple) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20)
+    ap.add_argument("--first-seed", type=int, default=0)
     ap.add_argument("--duration", type=float, default=3.0, help="tracking time [s]")
     ap.add_argument("--noises", type=float, nargs="+", default=[0.3, 1.0, 1.5, 2.0, 3.0], help="[px]")
     ap.add_argument("--visions", nargs="+", default=["render", "geometric"])
@@ -114,7 +146,13 @@ def main(argv=None) -> int:
     ap.add_argument("--calibration", nargs="+", choices=CALIBRATIONS, default=["pooled"])
     ap.add_argument("--jobs", type=int, default=1, help="runs side by side (processes)")
     ap.add_argument("--json", help="write every run's row as strict JSON here")
+    ap.add_argument("--set", type=setting, action="append", default=[], metavar="KEY=VALUE")
     args = ap.parse_args(argv)
+    changes = dict(args.set)
+    try:
+        run_config_from_args(build_parser().parse_args(["--headless"])).with_(**changes)
+    except (AVSError, TypeError, ValueError) as e:
+        ap.error(f"--set: {e}")
     cells = [
         (cal, scene, vision, noise)
         for cal in args.calibration
@@ -122,17 +160,18 @@ def main(argv=None) -> int:
         for vision in args.visions
         for noise in args.noises
     ]
-    jobs = [(*cell, seed, args.duration) for cell in cells for seed in range(args.seeds)]
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    jobs = [(*cell, seed, args.duration, changes) for cell in cells for seed in seeds]
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as ex:
             rows = list(ex.map(run_one, jobs, chunksize=4))
     else:
         rows = [run_one(j) for j in jobs]
     print(f"python app.py --headless --duration {args.duration:g} --noise N --seed S --vision V", end=" ")
-    print("[--scene paper --model paper]")
+    print("[--scene paper --model paper]" + "".join(f" --set {k}={v}" for k, v in changes.items()))
     print(
         f"{'calibration':11} {'scene':8} {'vision':9} {'noise':>5} {'started':>8} {'not lost':>9} "
-        f"{'waited':>7} {'residual':>9}  refusals / lost seeds"
+        f"{'waited':>7} {'residual':>9} {'posture':>8}  refusals / lost seeds"
     )
     for cell in cells:
         mine = [r for r in rows if (r["calibration"], r["scene"], r["vision"], r["noise_px"]) == cell]
@@ -140,11 +179,13 @@ def main(argv=None) -> int:
         kept = [r for r in started if not r["lost"]]
         waited = sum(r["uncalibrated_ticks"] > 0 for r in started)
         res = [r["residual"] for r in started if r["residual"] is not None]
+        posture = [r["posture_rad"] for r in started]
         lost = [r["seed"] for r in started if r["lost"]]
         errors = sorted({r["error"][:60] for r in mine if r["error"]})
         print(
             f"{cell[0]:11} {cell[1]:8} {cell[2]:9} {cell[3]:5.1f} {len(started):4d}/{len(mine):<3d} "
-            f"{len(kept):5d}/{len(mine):<3d} {waited:7d} {np.median(res) if res else float('nan'):9.2f}  "
+            f"{len(kept):5d}/{len(mine):<3d} {waited:7d} {np.median(res) if res else float('nan'):9.2f} "
+            f"{np.median(posture) if posture else float('nan'):8.3f}  "
             + "; ".join(errors + ([f"lost: {lost}"] if lost else []))
         )
     if args.json:
