@@ -433,6 +433,9 @@ def test_ctrl_c_stops_the_workers_and_keeps_the_rows(tmp_path):
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
         start_new_session=True,
+        # as from a terminal: a shell without job control starts background jobs with SIGINT
+        # ignored, and Python then keeps it ignored (the study would not see the Ctrl-C)
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
     runs = out / "runs.jsonl"
     deadline = time.monotonic() + 90
