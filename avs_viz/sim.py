@@ -462,21 +462,26 @@ class Simulation:
             self.stats.add(rec, settled=(w.t_track - self.dt) >= self.run_config.settle_s - 1e-9)
         return rec
 
-    def run(self, progress=None, max_explore_ticks: int | None = None) -> RunResult:
-        """Explore, then track for the configured duration; returns the summary.
+    def explore(self, max_ticks: int | None = None) -> None:
+        """Tick until the controller tracks (its exploration, and any restart of it).
 
-        ``max_explore_ticks`` (default: three times the longest exploration the controller's
-        settings allow) bounds the exploration: past it the run raises ``AVSError``."""
-        t0 = time.perf_counter()
-        if max_explore_ticks is None:
-            max_explore_ticks = 3 * self.controller.longest_exploration_ticks()
+        ``max_ticks`` (default: three times the longest exploration the controller's settings
+        allow) bounds the ticks run so far: past it ``AVSError`` is raised."""
+        if max_ticks is None:
+            max_ticks = 3 * self.controller.longest_exploration_ticks()
         while not self.tracking:
             self.tick()
-            if self.tick_count > max_explore_ticks:
+            if self.tick_count > max_ticks:
                 raise AVSError(
-                    f"the controller did not finish exploring in {max_explore_ticks} ticks (is the target "
+                    f"the controller did not finish exploring in {max_ticks} ticks (is the target "
                     "tracked at the start?)"
                 )
+
+    def run(self, progress=None, max_explore_ticks: int | None = None) -> RunResult:
+        """Explore (:meth:`explore`, bounded by ``max_explore_ticks``), then track for the
+        configured duration; returns the summary."""
+        t0 = time.perf_counter()
+        self.explore(max_explore_ticks)
         n_track = int(round(self.run_config.duration / self.dt))
         for i in range(n_track):
             self.tick()

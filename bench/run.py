@@ -214,12 +214,7 @@ def build_sim(vision: str, seed: int = 0, **world):
     run = RunConfig(duration=20.0, seed=seed).with_(**changes)
     sim = Simulation(run)
     sim.keep_records = False
-    n = 0
-    while not sim.tracking:
-        sim.tick()
-        n += 1
-        if n > 600:
-            raise RuntimeError("the simulation did not finish exploring")
+    sim.explore(600)
     return sim
 
 
@@ -570,8 +565,7 @@ def _viser_demo_rows(repeats: int, ticks: int) -> list[Row]:
         app.start()
     try:
         sim = app.sim
-        while not sim.tracking:
-            sim.tick()
+        sim.explore()
         upd, img = [], []
         perf = time.perf_counter
         for i in range(repeats * ticks):

@@ -189,8 +189,7 @@ def explored(noise_px, seed):
     sim = Simulation(RunConfig(duration=3.0, seed=seed).with_(vision="geometric", noise_px=noise_px))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        while not sim.tracking:
-            sim.tick()
+        sim.explore()
     return sim
 
 

@@ -148,8 +148,7 @@ def test_soak_keeps_no_per_tick_records_and_flat_memory():
     run = RunConfig(duration=700.0).with_(vision="geometric", speed_mm_s=300.0)
     sim = Simulation(run)
     assert not sim.keep_records
-    while not sim.tracking:
-        sim.tick()
+    sim.explore()
     for _ in range(3000):
         sim.tick()
     r = sim.summary(1.0)

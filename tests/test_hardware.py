@@ -184,8 +184,7 @@ def test_exposed_windows_equal_the_whole_image_inside_them():
         ),
         camera_thread=False,
     )
-    while not sim.tracking:
-        sim.tick()
+    sim.explore()
     for _ in range(5):
         sim.tick()
     v, r = sim.vision, sim.vision.renderer
@@ -233,8 +232,7 @@ def test_the_rendered_blur_has_the_length_of_image_speed_times_exposure():
 
 def test_geometric_vision_sees_the_exposure_midpoint():
     sim = Simulation(_geo(speed_mm_s=900.0, noise_px=0.0, exposure_s=0.02), camera_thread=False)
-    while not sim.tracking:
-        sim.tick()
+    sim.explore()
     for _ in range(10):
         sim.tick()
     w = sim.world
@@ -308,8 +306,7 @@ def test_the_hardware_folder_holds_every_plant_setting():
 @pytest.mark.parametrize("name", sorted(GOOD))
 def test_a_live_change_of_each_hardware_setting(name):
     sim = Simulation(_geo(speed_mm_s=600.0), camera_thread=False)
-    while not sim.tracking:
-        sim.tick()
+    sim.explore()
     for _ in range(5):
         sim.tick()
     before, q = sim.run_config, sim.world.q.copy()

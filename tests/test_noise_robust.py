@@ -50,8 +50,7 @@ def test_a_tick_without_a_vstif_measures_the_target_by_the_jacobian():
     for the joints' step (ff_fill), and stays as it was with ff_fill off."""
     for fill in (True, False):
         sim = Simulation(RunConfig(duration=2.0, seed=0).with_(vision="geometric", ff_fill=fill))
-        while not sim.tracking:
-            sim.tick()
+        sim.explore()
         for _ in range(20):
             sim.tick()
         ctrl = sim.controller
@@ -92,8 +91,7 @@ def test_the_exploration_goes_on_until_the_jacobian_is_known(noise_px, lag_s):
     (two cycles left it 35% off without lag, 140% with it)."""
     run = RunConfig(duration=3.0, seed=3).with_(vision="geometric", noise_px=noise_px, servo_tau_s=lag_s)
     sim = Simulation(run)
-    while not sim.tracking:
-        sim.tick()
+    sim.explore()
     ctrl = sim.controller
     J_true = sim.world.true_jacobian()
     err = np.linalg.norm(ctrl.J - J_true) / np.linalg.norm(J_true)
@@ -120,8 +118,7 @@ def test_the_feed_forward_is_weighed_by_what_the_filter_knows_of_the_velocity():
     """ff_shrink: v v^2 / (v^2 + var) per coordinate, the variance being the IMM's mixture
     variance of its velocity (written out here from the two models' states); off, v whole."""
     sim = Simulation(RunConfig(duration=3.0, seed=1).with_(vision="geometric", noise_px=1.0, ff_shrink=True))
-    while not sim.tracking:
-        sim.tick()
+    sim.explore()
     for _ in range(40):
         sim.tick()
     ctrl = sim.controller

@@ -112,8 +112,7 @@ def test_an_uncalibrated_wait_is_ended_by_the_user_choosing_a_mode(monkeypatch):
         raise RectificationError("only 7 inliers")
 
     monkeypatch.setattr(sim.controller, "calibrate_views", refuse)
-    while not sim.tracking:
-        sim.tick()
+    sim.explore()
     assert sim.controller.config.mode == "conventional" and "not calibrated" in sim.tick().notice
     with pytest.raises(AVSError, match="needs the rectification.*only 7 inliers"):
         sim.apply(mode="extended")  # still not calibrated: refused, nothing changed
@@ -127,8 +126,7 @@ def test_an_uncalibrated_wait_is_ended_by_the_user_choosing_a_mode(monkeypatch):
 
 def test_modes_without_landmarks_or_vstif_do_not_calibrate_until_switched_to_extended():
     sim = Simulation(_geo(seed=2, noise_px=1.0, mode="conventional"))
-    while not sim.tracking:
-        sim.tick()
+    sim.explore()
     sim.tick()
     assert sim.controller.rectifier is None
     assert sim.summary(1.0).to_json()["calibration_residual_px"] is None  # null: none in use
@@ -195,8 +193,7 @@ def test_an_exploration_longer_than_half_the_view_list_leaves_room_for_new_views
     )
     gathered, real = [sim.calibration_views[0]], sim.vision.calibration_points
     monkeypatch.setattr(sim.vision, "calibration_points", lambda *a: gathered.append(real(*a)) or gathered[-1])
-    while not sim.tracking:
-        sim.tick()
+    sim.explore()
     assert len(gathered) > 20  # the exploration alone overfilled the list
     at_start = list(sim.calibration_views)
     assert at_start[0] is gathered[0] and at_start[-1] is gathered[-1]  # the start pose's, then the newest

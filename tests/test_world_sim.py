@@ -213,8 +213,7 @@ def test_live_changes_are_validated_before_anything_changes():
     assert sim.world.config.speed_mm_s == 600.0 and sim.controller.config.mode == "conventional"
     # a latency change is only what the controller assumes: the world's true delay stays (its own
     # setting, plant_delay_s), the controller keeps that many of its commands in flight
-    while not sim.tracking:
-        sim.tick()
+    sim.explore()
     delay = sim.world.plant.delay_s
     assert delay == sim.run_config.controller.latency_ticks * sim.dt
     for ticks in (3, 1, 0, 2):

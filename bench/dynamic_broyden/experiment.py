@@ -158,8 +158,7 @@ def run_replay(speed: float, seed: int = 0, duration: float = 20.0) -> dict:
     rc = RunConfig().with_(mode="conventional", vision="geometric", speed_mm_s=speed, duration=duration, seed=seed)
     sim = Simulation(rc)
     T = sim.dt
-    while not sim.tracking:
-        sim.tick()
+    sim.explore()
     J0 = sim.controller.J
     ests = dict(zip(REPLAYED, (DynamicRLS(J0, dt=T), DynamicRLS(J0, dt=T, q_v=Q_V), DynamicBroyden(J0, dt=T))))
     rows = {name: {"j": [], "v": []} for name in ests}

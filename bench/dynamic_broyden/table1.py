@@ -87,8 +87,7 @@ def series(mode: str, speed: float, seed: int = 0, duration: float = 20.0) -> di
         mode=mode, speed_mm_s=speed
     )
     sim = Simulation(rc, jacobian_every=1)
-    while not sim.tracking:
-        sim.tick()
+    sim.explore()
     t, jerr, verr, vtrue = [], [], [], []
     for _ in range(int(round(duration / sim.dt))):
         rec = sim.tick()
@@ -122,8 +121,7 @@ def variant_run(settings: dict, q_v: float | None, dither: float, speed: float, 
     rc = RunConfig(world=WorldConfig(vision="geometric"), duration=20.0, seed=seed).with_(speed_mm_s=speed, **settings)
     sim = Simulation(rc, jacobian_every=1)
     ctrl = sim.controller
-    while not sim.tracking:
-        sim.tick()
+    sim.explore()
     if q_v is not None:
         ctrl.estimator = make_dynamic_estimator(ctrl.config, ctrl.estimator.J, q_v=q_v)
     if dither:
