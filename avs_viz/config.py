@@ -8,6 +8,7 @@ seed. The CLI (``avs_viz.cli``) is built from these fields.
 
 from __future__ import annotations
 
+import ast
 import math
 from dataclasses import dataclass, field, fields, replace
 
@@ -799,6 +800,27 @@ def parse_occlusion(text: str) -> tuple[str, int, float, float]:
     if not (math.isfinite(t0) and math.isfinite(t1) and 0 <= t0 < t1):
         raise ConfigError(f"occlusion {text!r} needs 0 <= T0 < T1")
     return occ
+
+
+def parse_setting(text: str) -> tuple[str, object]:
+    """Parse ``KEY=VALUE``, a :meth:`RunConfig.with_` setting by its field name as a command line
+    gives it: the value as a Python literal (``0.5``, ``True``, ``(1, 2)``), else a float
+    (``inf``), else ``true`` or ``false``, else the text.
+
+    >>> parse_setting("null_gain=0.5"), parse_setting("null_speed_max=inf"), parse_setting("mode=conventional")
+    (('null_gain', 0.5), ('null_speed_max', inf), ('mode', 'conventional'))
+    """
+    key, eq, value = text.partition("=")
+    if not eq or not key:
+        raise ConfigError(f"expected KEY=VALUE, got {text!r}")
+    try:
+        return key, ast.literal_eval(value)
+    except (ValueError, SyntaxError):
+        pass
+    try:
+        return key, float(value)
+    except ValueError:
+        return key, {"true": True, "false": False}.get(value.lower(), value)
 
 
 @dataclass(frozen=True)

@@ -48,3 +48,17 @@ def test_a_bad_setting_exits_2_with_a_message(startup, capsys, bad):
     assert e.value.code == 2
     err = capsys.readouterr().err.strip().splitlines()[-1]
     assert "--set" in err and "Traceback" not in err
+
+
+def test_a_setting_is_parsed_as_a_literal_a_float_a_truth_or_text():
+    """The one KEY=VALUE parser of the benches' --set (config.parse_setting)."""
+    from avs_viz.config import parse_setting
+
+    assert parse_setting("gain=4") == ("gain", 4) and isinstance(parse_setting("gain=4")[1], int)
+    assert parse_setting("x_od=(1, 2, 3, 4)") == ("x_od", (1, 2, 3, 4))
+    assert parse_setting("null_speed_max=inf") == ("null_speed_max", math.inf)
+    assert parse_setting("ff_fill=false") == ("ff_fill", False) and parse_setting("ff_fill=True") == ("ff_fill", True)
+    assert parse_setting("mode=conventional") == ("mode", "conventional")
+    for bad in ("gain", "=4"):
+        with pytest.raises(ValueError, match="KEY=VALUE"):
+            parse_setting(bad)

@@ -49,6 +49,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 from avs_viz.cli import build_parser, run_config_from_args  # noqa: E402
+from avs_viz.config import parse_setting  # noqa: E402
 from avs_viz.errors import AVSError  # noqa: E402
 from avs_viz.sim import Simulation  # noqa: E402
 
@@ -88,19 +89,6 @@ def command(scene: str, vision: str, noise: float, seed: int, duration: float) -
     if scene == "paper":  # its 3 references fit only the paper's own transition model
         argv += ["--model", "paper"]
     return argv
-
-
-def setting(text: str) -> tuple[str, object]:
-    """``KEY=VALUE`` of ``--set``: the value as an int, a float (``inf`` too), a bool or the text."""
-    key, eq, value = text.partition("=")
-    if not eq or not key:
-        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
-    for kind in (int, float):
-        try:
-            return key, kind(value)
-        except ValueError:
-            pass
-    return key, {"true": True, "false": False}.get(value.lower(), value)
 
 
 def run_one(job: tuple) -> dict:
@@ -146,10 +134,10 @@ def main(argv=None) -> int:
     ap.add_argument("--calibration", nargs="+", choices=CALIBRATIONS, default=["pooled"])
     ap.add_argument("--jobs", type=int, default=1, help="runs side by side (processes)")
     ap.add_argument("--json", help="write every run's row as strict JSON here")
-    ap.add_argument("--set", type=setting, action="append", default=[], metavar="KEY=VALUE")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     args = ap.parse_args(argv)
-    changes = dict(args.set)
     try:
+        changes = dict(parse_setting(text) for text in args.set)
         run_config_from_args(build_parser().parse_args(["--headless"])).with_(**changes)
     except (AVSError, TypeError, ValueError) as e:
         ap.error(f"--set: {e}")

@@ -12,7 +12,6 @@ variants.
 from __future__ import annotations
 
 import argparse
-import ast
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -20,7 +19,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from avs_viz.config import TABLE1_SPEEDS, RunConfig, plant_preset  # noqa: E402
+from avs_viz.config import TABLE1_SPEEDS, RunConfig, parse_setting, plant_preset  # noqa: E402
 from avs_viz.jsonout import dumps  # noqa: E402
 
 
@@ -54,14 +53,8 @@ def run_jobs(jobs: list[dict], workers: int) -> list[dict]:
 
 
 def parse_set(items: list[str]) -> dict:
-    out = {}
-    for it in items:
-        k, _, v = it.partition("=")
-        try:
-            out[k] = ast.literal_eval(v)
-        except (ValueError, SyntaxError):
-            out[k] = v
-    return out
+    """``--set``'s ``name=value`` items (:func:`avs_viz.config.parse_setting`) as a dict."""
+    return dict(parse_setting(it) for it in items)
 
 
 def main(argv=None) -> int:
@@ -76,7 +69,10 @@ def main(argv=None) -> int:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--json", help="write the runs as JSON lines here")
     a = p.parse_args(argv)
-    extra = parse_set(a.set)
+    try:
+        extra = parse_set(a.set)
+    except ValueError as e:  # no '=' in an item
+        p.error(f"--set: {e}")
     jobs = [
         {
             "plant": pl,

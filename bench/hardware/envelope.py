@@ -36,7 +36,10 @@ def main(argv=None) -> int:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--json", help="write the runs as JSON lines here")
     a = p.parse_args(argv)
-    extra = parse_set(a.set)
+    try:
+        extra = parse_set(a.set)
+    except ValueError as e:  # no '=' in an item
+        p.error(f"--set: {e}")
     told = 1
     T = 1.0 / 30.0
     jobs = []
