@@ -1,8 +1,11 @@
-"""Command line: the live demo (default), ``--headless`` runs and the ``--sweep`` of Table 1.
+"""Command line: the live demo (default), ``--headless`` runs, ``--sweep`` (Table 1) and studies.
 
-Bad values exit with status 2 and a one-line message, never a traceback. ``--scene`` loads
-the set-up from a TOML file (``avs_viz.scene``); a flag given explicitly overrides it, so
-the flags of scene fields default to ``None`` and are resolved after the scene.
+The scenario's flags are derived from the settings schema (``avs_viz.config.SCHEMA``): every
+setting with an alias is a flag in the alias's unit (``--servo-lag`` in ms), and
+``--set PATH=VALUE`` (repeatable) sets any setting by path, alias or field name.
+``python app.py --settings`` lists them all. A flag counts only when given: the settings
+resolve as defaults < scene < plant preset < flags. Bad values exit with status 2 and a
+one-line message, never a traceback.
 """
 
 from __future__ import annotations
@@ -13,29 +16,18 @@ import os
 import sys
 from pathlib import Path
 
-from .config import (
-    ARMS,
-    ESTIMATORS,
-    MODELS,
-    MODES,
-    PATHS,
-    PLANTS,
-    VISIONS,
-    ControllerConfig,
-    RunConfig,
-    WorldConfig,
-    parse_occlusion,
-    plant_preset,
-)
-from .errors import AVSError, ConfigError
+from .config import ALIASES, SCENE, SCHEMA, Entry, RunConfig, canonical, format_schema, resolve, texts_to_settings
+from .errors import AVSError
 from .jsonout import dumps
+from .sim import format_summary
 
-_W = WorldConfig()
-_C = ControllerConfig()
+__all__ = ["build_parser", "format_summary", "given_settings", "main", "run_config_from_args"]
 
 
-def _number(kind):
+def _number(kind, inf_ok: bool = False):
     def parse(text: str):
+        if inf_ok and text.strip().lower() in ("inf", "infinity", "none"):
+            return math.inf
         try:
             v = kind(text)
         except ValueError:
@@ -47,166 +39,94 @@ def _number(kind):
     return parse
 
 
-def _number_or_inf(text: str) -> float:
-    """A number, or ``inf`` (none: no bound, an instant reversal)."""
-    if text.strip().lower() in ("inf", "infinity", "none"):
-        return math.inf
-    return _number(float)(text)
+def _default_words(e: Entry) -> str:
+    s = e.setting
+    d = e.alias_value(e.default)
+    if d is None:
+        text = s.none_means or "none"
+    elif isinstance(d, float):
+        text = f"{d:g}"
+    elif isinstance(d, tuple):
+        text = "none" if not d else str(d)
+    else:
+        text = str(d)
+    if s.unset:
+        text += ", or the scene's or the plant preset's"
+    return text
+
+
+def _flag_help(e: Entry) -> str:
+    s = e.setting
+    unit = s.alias_unit or s.unit
+    rng = "" if s.choices else s.range_text(s.alias_scale, unit)
+    text = s.help + (f" [{unit}]" if unit and not rng else "") + (f", {rng}" if rng else "")
+    text += f" (default {_default_words(e)}; {e.path})"
+    return text.replace("%", "%%")
+
+
+#: the plant of real hardware's flags go in their own group of --help
+_HARDWARE = {"world.plant", "world.servo_tau_s", "world.accel_limit", "world.plant_delay_s", "world.exposure_s"}
+_HARDWARE |= {"world.distortion_k1", "world.target_accel", "world.frame_drop"}
+
+
+def _add_setting(group, e: Entry) -> None:
+    s = e.setting
+    kw: dict = dict(dest=f"set:{e.alias}", default=argparse.SUPPRESS, help=_flag_help(e))
+    if s.parse is not None:
+        kw["metavar"] = s.metavar
+        if e.path == "world.occlusions":
+            kw["action"] = "append"
+    elif s.choices:
+        kw["choices"] = s.choices
+    elif e.kind in ("float", "int"):
+        kw["type"] = _number(float if e.kind == "float" else int, s.inf_ok)
+        kw["metavar"] = s.metavar or ("N" if e.kind == "int" else "X")
+    elif e.kind == "bool":
+        kw["type"] = lambda t: {"true": True, "false": False}[t.lower()]
+        kw["metavar"] = "true|false"
+    group.add_argument(e.flag, **kw)
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="app.py",
         description="Adaptive binocular visual servoing of an unknown moving target: live browser demo (default), "
-        "headless runs (--headless) and the paper's Table 1 (--sweep).",
+        "headless runs (--headless), the paper's Table 1 (--sweep) and studies (--study). "
+        "Every setting: --settings.",
     )
     what = p.add_mutually_exclusive_group()
     what.add_argument(
         "--headless", action="store_true", help="run one simulation without a browser and print a summary"
     )
     what.add_argument("--sweep", action="store_true", help="reproduce Table 1: six speeds x seeds x four controllers")
+    what.add_argument(
+        "--settings", action="store_true", help="list every setting (path, alias, unit, range, default) and exit"
+    )
 
-    s = p.add_argument_group("scenario (headless, sweep and the demo's initial state)")
+    s = p.add_argument_group("scenario (headless, sweep and the demo's initial state; a flag counts only when given)")
     s.add_argument(
         "--scene",
+        dest=f"set:{SCENE}",
         metavar="NAME|FILE",
-        default=None,
-        help="the set-up (arm, rig, marks, target distance): a preset of assets/scenes/ (default, paper) "
-        "or a TOML file (a path with a suffix or a slash); explicit flags override it "
-        "(default: the default scene)",
+        default=argparse.SUPPRESS,
+        help="the set-up, a file of settings: a preset of assets/scenes/ (default, paper) or a TOML file "
+        "(a path with a suffix or a slash); explicit flags override it (default: the default scene)",
     )
     s.add_argument(
-        "--mode", choices=MODES, default=_C.mode, help="conventional AVS or extended AVS (default %(default)s)"
-    )
-    s.add_argument(
-        "--speed",
-        type=_number(float),
-        default=_W.speed_mm_s,
-        metavar="MM_PER_S",
-        help="target speed [mm/s] (default %(default)s)",
-    )
-    s.add_argument(
-        "--duration", type=_number(float), default=20.0, metavar="S", help="tracking time [s] (default %(default)s)"
-    )
-    s.add_argument(
-        "--seed", type=_number(int), default=0, metavar="N", help="seed of every random choice (default %(default)s)"
-    )
-    s.add_argument("--model", choices=MODELS, default=_C.model, help="VSTIF transition model (default %(default)s)")
-    s.add_argument(
-        "--landmarks",
-        type=_number(int),
-        default=None,
-        metavar="N",
-        help=f"stationary landmarks (default {_W.landmarks}, or the scene's)",
-    )
-    s.add_argument(
-        "--vision",
-        choices=VISIONS,
-        default=_W.vision,
-        help="rendered images + template tracking, or projection + noise (default %(default)s)",
-    )
-    s.add_argument(
-        "--noise",
-        type=_number(float),
-        default=None,
-        metavar="PX",
-        help="Gaussian noise on every measured pixel coordinate [px] (default 0.3 geometric, 0 render)",
-    )
-    s.add_argument(
-        "--latency",
-        type=_number(int),
-        default=_C.latency_ticks,
-        metavar="N",
-        help="ticks from image to command (default %(default)s)",
-    )
-    s.add_argument("--path", choices=PATHS, default=_W.path, help="target path (default %(default)s)")
-    s.add_argument("--arm", choices=ARMS, default=None, help=f"robot arm (default {_W.arm}, or the scene's)")
-    s.add_argument(
-        "--gain", type=_number(float), default=_C.gain, metavar="K", help="feedback gain K [1/s] (default %(default)s)"
-    )
-    s.add_argument("--rho", type=_number(float), default=_C.rho, help="RLS forgetting factor (default %(default)s)")
-    s.add_argument(
-        "--occlude",
+        "--set",
+        dest="set_texts",
         action="append",
         default=[],
-        metavar="WHAT:T0-T1",
-        help="inject an occlusion: target, landmarks (all) or landmarkN hidden from T0 to T1 s of "
-        "tracking time; repeatable (e.g. --occlude target:3-4 --occlude landmark2:5-9)",
+        metavar="PATH=VALUE",
+        help="any setting by its path (controller.null_gain=0.5), alias or field name, in its unit; repeatable",
     )
-    s.add_argument(
-        "--moving-landmark",
-        metavar="I[@T0]",
-        default=None,
-        help="fault: landmark I is not stationary, moving at 300 mm/s from T0 s (default 2) on",
-    )
-    s.add_argument(
-        "--estimator", choices=ESTIMATORS, default=_C.estimator, help="Jacobian estimator (default %(default)s)"
-    )
-
     h = p.add_argument_group(
         "hardware (the plant of real hardware, docs/hardware.md; the controller is told none of "
         "it; a flag given explicitly overrides the --plant preset)"
     )
-    h.add_argument(
-        "--plant",
-        choices=PLANTS,
-        default=None,
-        help="preset of the settings below: ideal (today's world, exactly) or paper (a 30 Hz PA10-class "
-        "set-up; docs/hardware.md gives each value's source) (default ideal)",
-    )
-    h.add_argument(
-        "--servo-lag",
-        type=_number(float),
-        default=None,
-        metavar="MS",
-        help="time constant of each joint's first-order velocity lag [ms] (ideal 0)",
-    )
-    h.add_argument(
-        "--accel-limit",
-        type=_number_or_inf,
-        default=None,
-        metavar="RAD_S2",
-        help="bound on each joint's acceleration [rad/s^2]; inf: none (ideal inf)",
-    )
-    h.add_argument(
-        "--plant-delay",
-        type=_number(float),
-        default=None,
-        metavar="MS",
-        help="true time from an image's exposure to its command taking effect [ms], not whole ticks "
-        "(default: --latency ticks; --latency is then only what the controller assumes)",
-    )
-    h.add_argument(
-        "--exposure",
-        type=_number(float),
-        default=None,
-        metavar="MS",
-        help="exposure time [ms]: motion blur in rendered images, the exposure's midpoint in geometric "
-        "vision (ideal 0)",
-    )
-    h.add_argument(
-        "--distortion",
-        type=_number(float),
-        default=None,
-        metavar="K1",
-        help="radial lens distortion k1 of both cameras on normalised coordinates (OpenCV's model; "
-        "negative: barrel) (ideal 0)",
-    )
-    h.add_argument(
-        "--target-accel",
-        type=_number_or_inf,
-        default=None,
-        metavar="M_S2",
-        help="the line path's reversals at this acceleration [m/s^2]; --speed is then the cruise speed "
-        "between them; inf: instant (ideal inf)",
-    )
-    h.add_argument(
-        "--frame-drop",
-        type=_number(float),
-        default=None,
-        metavar="P",
-        help="probability that an image pair is lost (the tracker and the controller see nothing that tick) (ideal 0)",
-    )
+    for e in SCHEMA.values():
+        if e.alias:
+            _add_setting(h if e.path in _HARDWARE else s, e)
 
     o = p.add_argument_group("output")
     o.add_argument(
@@ -271,81 +191,33 @@ def build_parser() -> argparse.ArgumentParser:
         nargs="?",
         const=True,
         default=None,
-        choices=MODES,
+        choices=SCHEMA["controller.mode"].setting.choices,
         metavar="MODE",
         help="start with a second, translucent arm running MODE on the same target (a bare --compare: the other mode)",
     )
     return p
 
 
-def _moving_landmark(text: str | None) -> tuple[int | None, float]:
-    if text is None:
-        return None, WorldConfig.moving_landmark_start
-    idx, _, t0 = text.partition("@")
-    try:
-        return int(idx), float(t0) if t0 else WorldConfig.moving_landmark_start
-    except ValueError:
-        raise ConfigError(f"bad --moving-landmark {text!r}: expected I or I@T0, e.g. 3 or 3@2.5") from None
-
-
-#: Flags of scene fields: ``None`` unless given, then they override the scene.
-_SCENE_FLAGS = {"arm": "arm", "landmarks": "landmarks"}
-
-#: Hardware flags: ``None`` unless given, then they override the ``--plant`` preset; the
-#: world field each sets and its factor from the flag's unit to the field's (ms to s).
-_PLANT_FLAGS = {
-    "servo_lag": ("servo_tau_s", 1e-3),
-    "accel_limit": ("accel_limit", 1.0),
-    "plant_delay": ("plant_delay_s", 1e-3),
-    "exposure": ("exposure_s", 1e-3),
-    "distortion": ("distortion_k1", 1.0),
-    "target_accel": ("target_accel", 1.0),
-    "frame_drop": ("frame_drop", 1.0),
-}
-
-
-def plant_from_args(args: argparse.Namespace) -> dict:
-    """The world's plant fields: the ``--plant`` preset with the hardware flags given on top (in seconds)."""
-    fields = plant_preset(getattr(args, "plant", None) or "ideal")
-    for flag, (name, unit) in _PLANT_FLAGS.items():
-        value = getattr(args, flag, None)
-        if value is not None:
-            fields[name] = value * unit if math.isfinite(value) else value
-    return fields
+def given_settings(args: argparse.Namespace) -> dict:
+    """The settings a parsed command line gives: its setting flags (by alias, as given) in
+    the parser's order, then the ``--set`` assignments (typed by their settings)."""
+    out = {}
+    for name in [SCENE, *ALIASES]:
+        key = f"set:{name}"
+        if hasattr(args, key):
+            out[name] = getattr(args, key)
+    out.update(texts_to_settings(getattr(args, "set_texts", []) or []))
+    return out
 
 
 def run_config_from_args(args: argparse.Namespace) -> RunConfig:
-    """Build (and validate) the run configuration; raises ConfigError on bad values.
+    """Build (and validate) the run configuration; raises ConfigError on bad values."""
+    return resolve(given_settings(args))
 
-    The world is the scene (``--scene``, else WorldConfig's defaults) with the flags given
-    explicitly on top."""
-    from .scene import load_scene
 
-    scene = load_scene(args.scene) if args.scene is not None else {}
-    scene.update(
-        {field: getattr(args, flag) for flag, field in _SCENE_FLAGS.items() if getattr(args, flag) is not None}
-    )
-    moving, moving_t0 = _moving_landmark(args.moving_landmark)
-    world = WorldConfig(
-        **scene,
-        speed_mm_s=args.speed,
-        vision=args.vision,
-        noise_px=args.noise,
-        path=args.path,
-        occlusions=tuple(parse_occlusion(o) for o in args.occlude),
-        moving_landmark=moving,
-        moving_landmark_start=moving_t0,
-        **plant_from_args(args),
-    )
-    ctrl = ControllerConfig(
-        mode=args.mode,
-        model=args.model,
-        gain=args.gain,
-        rho=args.rho,
-        latency_ticks=args.latency,
-        estimator=args.estimator,
-    )
-    return RunConfig(world=world, controller=ctrl, duration=args.duration, seed=args.seed)
+def settings_from_args(args: argparse.Namespace) -> dict:
+    """The canonical settings a parsed command line gives (``--sweep``'s base)."""
+    return canonical(given_settings(args))
 
 
 def _fail(msg: str) -> int:
@@ -370,35 +242,24 @@ def _progress_bar(label: str):
     return show
 
 
-def _num(v: float, fmt: str) -> str:
-    """``v`` formatted, or ``n/a`` where it does not apply (NaN: e.g. the VSTIF of a conventional run)."""
-    return format(v, fmt) if math.isfinite(v) else "n/a"
-
-
-def format_summary(r) -> str:
-    lines = [
-        f"{r.mode} AVS, {r.model} model, {r.landmarks} landmarks, {r.vision} vision, "
-        f"{r.path} path at {r.speed_mm_s:g} mm/s, latency {r.latency}, seed {r.seed}",
-        f"  mean error {_num(r.mean_error_px, '.2f')} px, max {_num(r.max_error_px, '.2f')} px "
-        "(left image, after settling)" + ("  TARGET LOST" if r.lost else ""),
-        f"  VSTIF error {_num(r.vstif_error_px, '.3f')} px, Jacobian rel. error {_num(r.jacobian_rel_error, '.3f')}, "
-        f"tracker error {_num(r.tracker_error_px, '.3f')} px",
-        f"  {r.steps} steps in {r.wall_s:.2f} s wall ({r.realtime_factor:.1f}x real time)",
-    ]
-    return "\n".join(lines)
-
-
 def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["settings"]:  # `avs-viz settings`
+        argv[0] = "--settings"
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
-        run = run_config_from_args(args)
+        if args.settings:
+            print(format_schema())
+            return 0
+        given = given_settings(args)
+        run = resolve(given)
         if args.port is not None and not 0 <= args.port <= 65535:
             return _fail(f"port must be in 0..65535, got {args.port}")
         if args.study is not None or args.report or args.rerun is not None:
-            from .study import cli_main
+            from .experiments.commands import cli_main
 
-            return cli_main(args)
+            return cli_main(args, given)
         if args.sweep:
             if args.out is None:
                 return _fail("--sweep needs --out DIR")
@@ -406,13 +267,13 @@ def main(argv: list[str] | None = None) -> int:
                 return _fail(f"--seeds must be from 1 to 100, got {args.seeds}")
             if args.jobs < 0:
                 return _fail(f"--jobs must be >= 0, got {args.jobs}")
-            from .study import need_distributed, settings_from_args
-            from .sweep import run_sweep
+            from .experiments.engine import need_distributed
+            from .experiments.table1 import run_sweep
 
             if args.scheduler is not None:
                 need_distributed()
             run_sweep(
-                settings_from_args(args),
+                canonical(given),
                 args.out,
                 seeds=args.seeds,
                 jobs=args.jobs or None,
@@ -428,7 +289,7 @@ def main(argv: list[str] | None = None) -> int:
 
             sim = Simulation(run)
             if args.trace is not None:
-                from .study import record_trace
+                from .experiments.trace import record_trace
 
                 record_trace(sim, args.trace)  # every tick to the CSV as it runs
             result = sim.run(progress=_progress_bar("run") if sys.stderr.isatty() else None)

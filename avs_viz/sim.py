@@ -32,11 +32,11 @@ import math
 import os
 import time
 from collections import deque
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from .config import RunConfig, live_names, plant_preset
+from .config import RunConfig, config_dict, live_names, plant_preset
 from .controller.control import AVSController
 from .errors import AVSError, ConfigError, RectificationError
 from .interface import Observation, TrackedFeatures
@@ -124,6 +124,8 @@ class RunResult:
     # conventional AVS waiting for a calibration that succeeds
     calibration_views: int = 0
     uncalibrated_ticks: int = 0
+    #: every resolved setting of the run under its path (``avs_viz.config.config_dict``)
+    config: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
         """The documented keys, as strict JSON values: ``None`` (``null``) where a number does
@@ -536,9 +538,29 @@ class Simulation:
             frames_dropped=int(s.frames_dropped),
             calibration_views=self._calibration_views_used,
             uncalibrated_ticks=self.uncalibrated_ticks,
+            config=config_dict(rc),
         )
 
 
 def run_once(run: RunConfig, progress=None) -> RunResult:
     """Build and run one simulation."""
     return Simulation(run).run(progress=progress)
+
+
+def _num(v: float, fmt: str) -> str:
+    """``v`` formatted, or ``n/a`` where it does not apply (NaN: e.g. the VSTIF of a conventional run)."""
+    return format(v, fmt) if math.isfinite(v) else "n/a"
+
+
+def format_summary(r: RunResult) -> str:
+    """A run's summary in four lines of text (the headless command line's output)."""
+    lines = [
+        f"{r.mode} AVS, {r.model} model, {r.landmarks} landmarks, {r.vision} vision, "
+        f"{r.path} path at {r.speed_mm_s:g} mm/s, latency {r.latency}, seed {r.seed}",
+        f"  mean error {_num(r.mean_error_px, '.2f')} px, max {_num(r.max_error_px, '.2f')} px "
+        "(left image, after settling)" + ("  TARGET LOST" if r.lost else ""),
+        f"  VSTIF error {_num(r.vstif_error_px, '.3f')} px, Jacobian rel. error {_num(r.jacobian_rel_error, '.3f')}, "
+        f"tracker error {_num(r.tracker_error_px, '.3f')} px",
+        f"  {r.steps} steps in {r.wall_s:.2f} s wall ({r.realtime_factor:.1f}x real time)",
+    ]
+    return "\n".join(lines)

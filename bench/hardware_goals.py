@@ -35,8 +35,8 @@ import numpy as np
 
 from avs_viz.config import ControllerConfig
 from avs_viz.errors import AVSError
-from avs_viz.study import read_rows
-from avs_viz.sweep import PAPER_TABLE1
+from avs_viz.experiments import read_rows
+from avs_viz.experiments.table1 import PAPER_TABLE1
 
 EXTENDED, CONVENTIONAL = "projective12", "conventional"
 DT = ControllerConfig().dt  # [s] the control period (the runs' summaries do not carry it)
@@ -204,7 +204,7 @@ def ideal(path: Path, before: str) -> bool:
     """Paired by run: a cell's mean over the seeds that ran (and did not fail) both before and now."""
     import tempfile
 
-    from avs_viz.study import load_study
+    from avs_viz.experiments import load_study
 
     if not path.is_dir():
         _fail(f"--ideal wants the sweep's folder (with study.toml and runs.jsonl), got {path}")

@@ -893,9 +893,9 @@ def _sweep_base(duration: float):
 
 
 def sweep_rows(seeds: int, duration: float, jobs_list: list[int], speeds: tuple | None = None) -> list[Row]:
-    """Wall time of the Table 1 sweep (``avs_viz.sweep.run_sweep``), geometric vision."""
+    """Wall time of the Table 1 sweep (``avs_viz.experiments.table1.run_sweep``), geometric vision."""
     from avs_viz.config import TABLE1_SPEEDS
-    from avs_viz.sweep import run_sweep
+    from avs_viz.experiments.table1 import run_sweep
 
     base = _sweep_base(duration)
     speeds = TABLE1_SPEEDS if speeds is None else tuple(speeds)

@@ -39,7 +39,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from avs_viz import study as st  # noqa: E402
+from avs_viz import experiments as st  # noqa: E402
 
 STUDY = """
 name = "bench48"

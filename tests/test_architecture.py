@@ -1,10 +1,13 @@
 """The package's directions: which module may import which.
 
 ``controller/`` sees pixels, joints and time: it imports numpy, scipy, OpenCV and the
-package's ``interface``, ``config`` and ``errors`` only. ``world/`` is the only truth and
-does not import the controller. ``tracker`` reads images and knows no truth. viser lives in
-``viz/`` alone. Each rule is checked on the real source, and the checker itself is shown
-to catch a broken direction.
+package's ``interface``, ``errors`` and ``settings`` (the declaration of a setting) only, and
+its own part of the configuration (``controller.config``), not the world's or the run's.
+``world/`` is the only truth and does not import the controller. ``tracker`` reads images
+and knows no truth. The library (``interface``, ``config``, ``controller/``, ``world/``,
+``tracker``, ``sim``, ...) never imports the command line, the experiments or the demo. viser
+lives in ``viz/`` alone. The import graph has no circle. Each rule is checked on the real
+source, and the checker itself is shown to catch a broken direction.
 """
 
 import ast
@@ -60,9 +63,9 @@ def violations(source: str, module: str, allowed_own: set[str], allowed_third: s
     return bad
 
 
-CONTROLLER_OWN = {"avs_viz.controller", "avs_viz.interface", "avs_viz.config", "avs_viz.errors"}
+CONTROLLER_OWN = {"avs_viz.controller", "avs_viz.interface", "avs_viz.errors", "avs_viz.settings"}
 CONTROLLER_THIRD = {"numpy", "scipy", "cv2"}
-WORLD_OWN = {"avs_viz.world", "avs_viz.interface", "avs_viz.config", "avs_viz.errors", "avs_viz.tracker"}
+WORLD_OWN = {"avs_viz.world", "avs_viz.interface", "avs_viz.errors", "avs_viz.settings", "avs_viz.tracker"}
 WORLD_THIRD = {"numpy", "scipy", "cv2", "pinocchio", "example_robot_data"}
 
 
@@ -80,7 +83,7 @@ def test_tracker_and_interface_know_no_truth():
     for name, own in (
         ("tracker", {"avs_viz.errors"}),
         ("interface", {"avs_viz.errors"}),
-        ("config", {"avs_viz.errors"}),
+        ("settings", {"avs_viz.errors"}),
         ("errors", set()),
     ):
         source = (PKG / f"{name}.py").read_text()
@@ -93,6 +96,97 @@ def test_viser_is_imported_by_the_demo_alone_and_numba_nowhere():
         assert "numba" not in roots, module
         if not module.startswith("avs_viz.viz"):
             assert "viser" not in roots, module
+
+
+#: the library: what a user's own script or arm imports; it never needs the command line
+LIBRARY = ("interface", "config", "settings", "assets", "scene", "errors", "jsonout", "tracker", "sim")
+LIBRARY_PACKAGES = ("controller", "world")
+NOT_IN_LIBRARY = {"avs_viz.cli", "avs_viz.experiments", "avs_viz.viz"}
+
+
+def library_modules():
+    for name in LIBRARY:
+        yield f"avs_viz.{name}", (PKG / f"{name}.py").read_text()
+    for sub in LIBRARY_PACKAGES:
+        yield from modules(sub)
+
+
+@pytest.mark.parametrize("module,source", list(library_modules()), ids=lambda v: v if "." in str(v)[:40] else "")
+def test_the_library_never_imports_the_command_line_the_experiments_or_the_demo(module, source):
+    bad = {n for n in imports_of(source, module) if any(n == x or n.startswith(x + ".") for x in NOT_IN_LIBRARY)}
+    assert not bad, module
+
+
+def test_the_controller_reads_only_its_own_part_of_the_configuration():
+    """Not ``avs_viz.config`` (the run's, with the world's plant presets in it): ``controller.config``."""
+    for module, source in modules("controller"):
+        assert not {n for n in imports_of(source, module) if n == "avs_viz.config" or n.startswith("avs_viz.world")}
+
+
+def import_graph(sources: dict[str, str]) -> dict[str, set[str]]:
+    """``{module: modules of the package it imports}`` (any import, also one inside a function)."""
+    graph = {}
+    for module, source in sources.items():
+        edges = set()
+        for name in imports_of(source, module):
+            while name and name not in sources:
+                name = name.rpartition(".")[0]  # ``from pkg import function``: the module pkg
+            if name and name != module:
+                edges.add(name)
+        graph[module] = edges
+    return graph
+
+
+def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One circle of the graph as a list of modules (its first repeated at the end), or None."""
+    state: dict[str, int] = {}
+    stack: list[str] = []
+
+    def visit(node):
+        state[node] = 1
+        stack.append(node)
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == 1:
+                return stack[stack.index(nxt) :] + [nxt]
+            if nxt not in state:
+                found = visit(nxt)
+                if found:
+                    return found
+        state[node] = 2
+        stack.pop()
+        return None
+
+    for node in sorted(graph):
+        if node not in state:
+            found = visit(node)
+            if found:
+                return found
+    return None
+
+
+def all_sources() -> dict[str, str]:
+    out = {}
+    for f in sorted(PKG.rglob("*.py")):
+        rel = f.relative_to(PKG.parent).with_suffix("")
+        parts = rel.parts[:-1] if rel.parts[-1] == "__init__" else rel.parts
+        out[".".join(parts)] = f.read_text()
+    return out
+
+
+def test_the_import_graph_has_no_circle():
+    assert find_cycle(import_graph(all_sources())) is None
+
+
+def test_the_cycle_finder_finds_a_circle():
+    sources = {
+        "avs_viz.a": "from .b import x\n",
+        "avs_viz.b": "def f():\n    from . import c\n",
+        "avs_viz.c": "from avs_viz.a import y\n",
+        "avs_viz.d": "import numpy\n",
+    }
+    assert find_cycle(import_graph(sources)) == ["avs_viz.a", "avs_viz.b", "avs_viz.c", "avs_viz.a"]
+    del sources["avs_viz.c"]
+    assert find_cycle(import_graph(sources)) is None
 
 
 def test_the_checker_catches_a_broken_direction():

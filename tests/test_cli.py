@@ -94,7 +94,7 @@ def test_headless_run_writes_the_documented_json(tmp_path):
         (["--rho", "1.5"], "rho"),
         (["--occlude", "target:3"], "occlusion"),
         (["--occlude", "landmark99:1-2"], "landmark"),
-        (["--moving-landmark", "x"], "moving-landmark"),
+        (["--moving-landmark", "x"], "moving_landmark (world.moving_landmark): bad moving_landmark 'x'"),
     ],
 )
 def test_bad_values_exit_2_with_a_message_and_no_traceback(args, words):
@@ -156,9 +156,9 @@ def test_the_paper_scene_runs_and_flags_override_it(tmp_path):
 @pytest.mark.parametrize(
     "text, words",
     [
-        ("focal = 300\n", ["unknown key 'focal'", "valid keys:", "focal_px"]),
-        ("landmarks = 3.5\n", ["landmarks must be a whole number"]),
-        ("baseline = 2.0\n", ["baseline = 2.0", "baseline must be in [0.01, 1] m"]),
+        ("focal = 300\n", ["unknown setting 'focal'", "--settings lists them"]),
+        ("landmarks = 3.5\n", ["landmarks (world.landmarks) must be a whole number"]),
+        ("baseline = 2.0\n", ["baseline (world.baseline) must be in [0.01, 1] m, got 2"]),
         ("# a comment\nlandmarks = \n", ["TOML syntax error", "line 2"]),
     ],
 )
@@ -178,7 +178,10 @@ def test_bad_scene_files_exit_2_naming_the_file_and_the_key(tmp_path, text, word
     [
         (["--scene", "lab"], "unknown scene 'lab'; presets: default, paper"),
         (["--scene", "no/such.toml"], "scene file not found: no/such.toml"),
-        (["--scene", "paper"], "the 'projective' model needs at least 5 landmarks, got 3 (models that fit 3: paper)"),
+        (
+            ["--scene", "paper", "--model", "projective"],
+            "the 'projective' model needs at least 5 landmarks, got 3 (models that fit 3: paper)",
+        ),
     ],
 )
 def test_bad_scenes_exit_2(args, words):
@@ -211,7 +214,7 @@ def test_json_dash_writes_the_summary_to_stdout_alone(tmp_path):
 
 def test_sweep_writes_table_json_and_plot(tmp_path):
     from avs_viz.config import RunConfig
-    from avs_viz.sweep import CONTROLLERS, run_sweep
+    from avs_viz.experiments.table1 import CONTROLLERS, run_sweep
 
     base = RunConfig(duration=2.0).with_(vision="geometric")
     doc = run_sweep(base, tmp_path, seeds=1, jobs=1, speeds=(150, 900))
@@ -233,7 +236,7 @@ def test_sweep_workers_start_after_the_parent_used_opencv_threads(tmp_path):
     script = (
         "import numpy as np, cv2, sys\n"
         "from avs_viz.config import RunConfig\n"
-        "from avs_viz.sweep import run_sweep\n"
+        "from avs_viz.experiments.table1 import run_sweep\n"
         "img = np.zeros((480, 640, 3), np.uint8)\n"
         "[cv2.warpPerspective(img, np.eye(3), (640, 480)) for _ in range(20)]\n"
         "d = run_sweep(RunConfig(duration=2.0).with_(vision='geometric'), sys.argv[1], seeds=1, jobs=2,\n"

@@ -23,10 +23,11 @@ if str(ROOT) not in sys.path:  # run from a checkout without installing the pack
 
 from _util import unbuildable  # noqa: E402
 
-from avs_viz.config import LIVE_SETTINGS, MODES, RunConfig  # noqa: E402
+from avs_viz.config import MODES, RunConfig  # noqa: E402
 from avs_viz.viz.app import DemoApp  # noqa: E402
 from avs_viz.viz.loop import coerce, live_value  # noqa: E402
 from avs_viz.viz.panels import NUDGE_S, slider_shows  # noqa: E402
+from avs_viz.viz.widgets import LIVE_SETTINGS  # noqa: E402
 
 BAD_TEXT = ("", "   ", "abc", "1,5", "nan", "inf", "-inf", "1e999")
 

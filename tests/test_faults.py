@@ -16,7 +16,7 @@ import pytest
 from avs_viz.config import ControllerConfig, RunConfig
 from avs_viz.controller.control import AVSController
 from avs_viz.errors import RectificationError
-from avs_viz.faults import FAULTS, fault_report, fault_simulation, markdown, run_fault
+from avs_viz.experiments.faults import FAULTS, fault_report, fault_simulation, markdown, run_fault
 from avs_viz.interface import JointLimits, Observation
 
 
@@ -219,7 +219,7 @@ def test_the_fault_report_is_strict_json():
 
 
 def test_the_fault_table_command_writes_markdown_and_strict_json(tmp_path, capsys):
-    from avs_viz.faults import main
+    from avs_viz.experiments.faults import main
 
     out = tmp_path / "faults.json"
     assert main(["--vision", "geometric", "--duration", "6", "--json", str(out)]) == 0

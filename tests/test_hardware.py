@@ -19,9 +19,10 @@ import cv2
 import numpy as np
 import pytest
 
-from avs_viz.config import LIVE_SETTINGS, PLANT_PRESETS, RunConfig, WorldConfig, plant_preset
+from avs_viz.config import PLANT_PRESETS, RunConfig, WorldConfig, plant_preset
 from avs_viz.errors import ConfigError
 from avs_viz.sim import Simulation
+from avs_viz.viz.widgets import LIVE_SETTINGS
 from avs_viz.world.camera import PinholeCamera
 from avs_viz.world.plant import exposure_times
 from avs_viz.world.render import Marker, SceneRenderer
@@ -342,13 +343,13 @@ def _app(*args, timeout=120):
 @pytest.mark.parametrize(
     "args, words",
     [
-        (["--servo-lag", "-10"], "servo lag"),
-        (["--accel-limit", "0"], "acceleration limit"),
-        (["--plant-delay", "2000"], "plant delay"),
+        (["--servo-lag", "-10"], "servo_lag (world.servo_tau_s) must be in [0, 1000] ms, got -10"),
+        (["--accel-limit", "0"], "accel_limit (world.accel_limit) must be in (0, inf] rad/s^2, got 0"),
+        (["--plant-delay", "2000"], "plant_delay (world.plant_delay_s) must be in [0, 1000] ms, got 2000"),
         (["--exposure", "500"], "exposure"),
         (["--distortion", "-0.3"], "folds the image"),
         (["--speed", "1200", "--target-accel", "1"], "use at least 2.400"),
-        (["--frame-drop", "1"], "frame drop"),
+        (["--frame-drop", "1"], "frame_drop (world.frame_drop) must be in [0, 1), got 1"),
         (["--plant", "lab"], "invalid choice"),
         (["--servo-lag", "x"], "not a number"),
     ],

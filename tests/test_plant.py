@@ -401,17 +401,17 @@ def test_a_folding_lens_is_refused():
 @pytest.mark.parametrize(
     "field,value,match",
     [
-        ("servo_tau_s", -0.01, "servo lag"),
-        ("servo_tau_s", float("nan"), "servo lag"),
-        ("servo_tau_s", True, "servo lag"),
-        ("accel_limit", 0.0, "acceleration limit"),
-        ("delay_s", 2.0, "plant delay"),
-        ("delay_s", float("inf"), "plant delay"),
-        ("exposure_s", 0.5, "exposure"),
-        ("distortion_k1", 1.0, "k1"),
-        ("target_accel", -1.0, "target acceleration"),
-        ("frame_drop", 1.0, "frame drop"),
-        ("frame_drop", "0.1", "frame drop"),
+        ("servo_tau_s", -0.01, r"servo_tau_s must be in \[0, 1\] s, got -0.01"),
+        ("servo_tau_s", float("nan"), r"servo_tau_s must be a number \(\[0, 1\] s\), got nan"),
+        ("servo_tau_s", True, "servo_tau_s must be a number"),
+        ("accel_limit", 0.0, r"accel_limit must be in \(0, inf\] rad/s\^2, got 0"),
+        ("delay_s", 2.0, r"delay_s must be in \[0, 1\] s, got 2"),
+        ("delay_s", float("inf"), "delay_s must be a finite number"),
+        ("exposure_s", 0.5, r"exposure_s must be in \[0, 0.1\] s"),
+        ("distortion_k1", 1.0, r"distortion_k1 must be in \[-0.5, 0.5\], got 1"),
+        ("target_accel", -1.0, "target_accel must be in"),
+        ("frame_drop", 1.0, r"frame_drop must be in \[0, 1\), got 1"),
+        ("frame_drop", "0.1", "frame_drop must be a number"),
     ],
 )
 def test_bad_plant_settings_are_clear_errors(field, value, match):

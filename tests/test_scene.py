@@ -69,9 +69,13 @@ def test_the_paper_scene_is_the_papers_section_5():
     assert len(p.calibration_left) == 5
 
 
-def test_the_paper_scene_needs_the_papers_model_and_says_so():
+def test_the_paper_scene_says_the_paper_used_its_own_model():
+    """A scene may hold any setting: the paper's names its 3x3 model, which fits its 3 references."""
+    run = scene_run("paper")
+    assert run.world.landmarks == 3 and run.controller.model == "paper"
+    # a setting given over the scene wins, and a model that does not fit 3 landmarks says so
     with pytest.raises(ConfigError, match="needs at least 5 landmarks, got 3 .models that fit 3: paper"):
-        scene_run("paper")
+        scene_run("paper", model="projective")
     run = scene_run("paper", model="paper", speed_mm_s=600.0)
     assert run.world.landmarks == 3 and run.controller.model == "paper" and run.world.speed_mm_s == 600.0
     # a base run keeps its own settings; the scene replaces only the scene's fields
@@ -95,19 +99,20 @@ def test_a_file_sets_only_its_keys_over_the_defaults(tmp_path):
 @pytest.mark.parametrize(
     "text, words",
     [
-        ("landmark = 3\n", ["unknown key 'landmark'", "valid keys: description, arm, focal_px"]),
-        ("landmarks = 3.0\n", ["landmarks must be a whole number, got 3.0 (float)"]),
-        ("landmarks = true\n", ["landmarks must be a whole number"]),
-        ('focal_px = "324"\n', ["focal_px must be a finite number, got '324' (str)"]),
-        ("focal_px = nan\n", ["focal_px must be a finite number"]),
-        ("arm = 5\n", ["arm must be a string"]),
-        ('arm = "pa10"\n', ["arm = 'pa10'", "unknown arm 'pa10'; choose one of panda, ur5"]),
-        ("baseline = 5.0\n", ["baseline = 5.0", "baseline must be in [0.01, 1] m"]),
-        ("landmarks = 2\n", ["landmarks = 2", "from 3 to 100"]),
+        ("landmark = 3\n", ["unknown setting 'landmark' (did you mean 'landmarks'?)", "--settings lists them"]),
+        ("landmarks = 3.0\n", ["landmarks (world.landmarks) must be a whole number ([3, 100]), got 3.0 (float)"]),
+        ("landmarks = true\n", ["landmarks (world.landmarks) must be a whole number"]),
+        ('focal_px = "324"\n', ["focal_px (world.focal_px) must be a number ((0, inf) px), got '324' (str)"]),
+        ("focal_px = nan\n", ["focal_px (world.focal_px) must be a number"]),
+        ("arm = 5\n", ["arm (world.arm) must be text (one of panda, ur5), got 5 (int)"]),
+        ('arm = "pa10"\n', ["unknown arm (world.arm) 'pa10'; choose one of panda, ur5"]),
+        ("baseline = 5.0\n", ["baseline (world.baseline) must be in [0.01, 1] m, got 5"]),
+        ("landmarks = 2\n", ["landmarks (world.landmarks) must be in [3, 100], got 2"]),
         ("landmarks = 3\ncalibration_marks = 4\n", ["calibration_marks, landmarks do not fit together", ">= 8 marks"]),
         ("description = 3\n", ["description must be a string"]),
         ("# ok\nlandmarks = 3\nfocal_px = = 2\n", ["TOML syntax error", "line 3"]),
-        ("[rig]\nbaseline = 0.1\n", ["unknown key 'rig'"]),
+        ("[rig]\nbaseline = 0.1\n", ["unknown setting 'rig.baseline' (did you mean 'world.baseline'?)"]),
+        ("[controller]\nmodel = 3\n", ["controller.model must be text"]),
     ],
 )
 def test_bad_scene_files_name_the_file_the_key_and_the_reason(tmp_path, text, words):

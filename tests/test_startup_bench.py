@@ -60,5 +60,5 @@ def test_a_setting_is_parsed_as_a_literal_a_float_a_truth_or_text():
     assert parse_setting("ff_fill=false") == ("ff_fill", False) and parse_setting("ff_fill=True") == ("ff_fill", True)
     assert parse_setting("mode=conventional") == ("mode", "conventional")
     for bad in ("gain", "=4"):
-        with pytest.raises(ValueError, match="KEY=VALUE"):
+        with pytest.raises(ValueError, match="PATH=VALUE"):
             parse_setting(bad)

@@ -19,9 +19,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from avs_viz import study as st
+from avs_viz import experiments as st
 from avs_viz.config import RunConfig
 from avs_viz.errors import ConfigError
+from avs_viz.experiments.provenance import _commit_label
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -344,8 +345,14 @@ def test_two_axes_draw_a_heat_map_of_ratios(tmp_path):
             TINY.replace('vision = "geometric"', 'vison = "geometric"'),
             ["line 5", "unknown setting 'vison'", "'vision'"],
         ),
-        (TINY.replace("[300, 900]", "[300, -10]"), ["speed = -10", "speed must be in"]),
-        (TINY.replace('mode = ["conventional", "extended"]', 'mode = ["conventional", "fast"]'), ["invalid choice"]),
+        (
+            TINY.replace("[300, 900]", "[300, -10]"),
+            ["speed = -10", "speed (world.speed_mm_s) must be in [0, 5000] mm/s, got -10"],
+        ),
+        (
+            TINY.replace('mode = ["conventional", "extended"]', 'mode = ["conventional", "fast"]'),
+            ["unknown mode (controller.mode) 'fast'; choose one of"],
+        ),
         (
             TINY.replace('metric = "mean_error_px"', 'metric = "mean_eror_px"'),
             ["line 11", "unknown metric", "mean_error_px"],
@@ -466,8 +473,6 @@ def test_a_setting_naming_a_file_keys_on_its_content(tmp_path):
 
 
 def test_an_infinite_setting_is_kept_as_the_text_the_cli_reads():
-    if "accel_limit" not in st.setting_actions():
-        pytest.skip("no --accel-limit flag")
     s = st.parse_study(TINY.replace("[base]", "[base]\naccel_limit = inf\nservo_lag = 30"))
     r = s.runs[0]
     assert r.settings["accel_limit"] == "inf" and r.settings["servo_lag"] == 30.0
@@ -509,7 +514,7 @@ def test_rows_made_by_code_no_commit_holds_say_so(tmp_path, monkeypatch):
     (pkg / "a.py").write_text("x = 2\n")
     one = st.git_commit(pkg)
     assert one.startswith(head + "-dirty-") and len(one) == len(head) + 15
-    assert st._commit_label(one) == f"{head[:10]} with uncommitted changes to the package ({one[-8:]})"
+    assert _commit_label(one) == f"{head[:10]} with uncommitted changes to the package ({one[-8:]})"
     (pkg / "a.py").write_text("x = 3\n")
     assert st.git_commit(pkg) not in (one, head) and st.git_commit(pkg).startswith(head + "-dirty-")
     git("commit", "-q", "-am", "two")

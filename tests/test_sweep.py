@@ -1,5 +1,5 @@
-"""Table 1 as the built-in study: the same runs as assets/studies/table1.toml, resumable, the
-paper's numbers beside ours, and the RunConfig it is given refused where the CLI cannot say it."""
+"""Table 1 is the study file assets/studies/table1.toml, run as any study: resumable, the paper's
+numbers beside ours, any RunConfig it is given expressed as settings."""
 
 import json
 import subprocess
@@ -8,18 +8,22 @@ from pathlib import Path
 
 import pytest
 
-from avs_viz import study as st
-from avs_viz.config import RunConfig
-from avs_viz.errors import ConfigError
-from avs_viz.sweep import CONTROLLERS, run_sweep, settings_of, table1_toml
+from avs_viz import experiments as st
+from avs_viz.config import RunConfig, settings_of
+from avs_viz.experiments.table1 import CONTROLLERS, run_sweep, table1_study
 
 ROOT = Path(__file__).resolve().parents[1]
 
 
 def test_the_built_in_sweep_is_the_shipped_table1_study():
     shipped = st.load_study(ROOT / "assets" / "studies" / "table1.toml")
-    built = st.parse_study(table1_toml({}, range(3)))
+    built = table1_study({}, range(3))
     assert [r.key for r in built.runs] == [r.key for r in shipped.runs]
+    # the study's own text, written into the output folder, reads back to the same runs
+    assert [r.key for r in st.parse_study(built.source).runs] == [r.key for r in built.runs]
+    # the committed Table 1 rows are these runs
+    committed = st.read_rows(ROOT / "docs" / "table1")
+    assert {r.key for r in shipped.runs} == set(committed)
     assert len(built.runs) == 6 * len(CONTROLLERS) * 3 == 6 * 4 * 3
     assert shipped.axes["variant"] == [c.key for c in CONTROLLERS]
 
@@ -35,9 +39,11 @@ def test_settings_of_a_run_config_build_it_again():
     )
     s = settings_of(run)
     assert st.config_from_settings(s) == run
-    assert s["seed"] == 7 and s["occlude"] == ["landmark3:1.0-1.5"]
-    with pytest.raises(ConfigError, match="cannot express"):
-        settings_of(RunConfig(duration=2.0, settle_s=0.5))  # the settling time is no flag
+    assert s["seed"] == 7 and s["world.occlusions"] == [["landmark", 3, 1.0, 1.5]]
+    # a setting without a flag goes under its path
+    s = settings_of(RunConfig(duration=2.0, settle_s=0.5).with_(null_gain=0.5))
+    assert s == {"duration": 2.0, "run.settle_s": 0.5, "controller.null_gain": 0.5, "seed": 0}
+    assert st.config_from_settings(s) == RunConfig(duration=2.0, settle_s=0.5).with_(null_gain=0.5)
 
 
 def test_sweep_resumes_and_grows(tmp_path):

@@ -19,10 +19,11 @@ if str(ROOT) not in sys.path:  # run from a checkout without installing the pack
 
 from _util import free_port, unbuildable, wait_until  # noqa: E402
 
-from avs_viz.config import MODES, LiveSetting, RunConfig  # noqa: E402
+from avs_viz.config import MODES, RunConfig  # noqa: E402
 from avs_viz.viz.app import DemoApp  # noqa: E402
 from avs_viz.viz.panels import PLOTS, filled, series_of, slider_shows  # noqa: E402
 from avs_viz.viz.scene import wxyz_of  # noqa: E402
+from avs_viz.viz.widgets import LiveSetting  # noqa: E402
 
 
 def _run(**changes) -> RunConfig:
@@ -95,7 +96,7 @@ def test_every_plot_keeps_a_shown_series_for_any_modes():
 
 
 def test_a_slider_shows_a_value_it_cannot_hold_at_an_end():
-    s = LiveSetting("x", "world", "X [s]", "F", low=0.5, high=50.0, step=0.5)
+    s = LiveSetting("world.accel_limit", "X [s]", "F", low=0.5, high=50.0, step=0.5)
     assert slider_shows(s, 3.0) == (3.0, "X [s]")
     assert slider_shows(s, math.inf) == (50.0, "X [s] (none)")
     assert slider_shows(s, -math.inf) == (0.5, "X [s] (none)")

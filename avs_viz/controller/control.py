@@ -42,10 +42,11 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from ..config import ControllerConfig, live_names
 from ..errors import AVSError, ConfigError
 from ..interface import JointLimits, Observation
+from ..settings import live_fields
 from .checks import all_finite
+from .config import ControllerConfig
 from .dynamic_broyden import DynamicBroyden, DynamicEstimator, DynamicRLS, make_dynamic_estimator
 from .jacobian import (
     BroydenJacobian,
@@ -210,8 +211,8 @@ class AVSController:
         self.estimator = None
         self._restart()
 
-    #: settings :meth:`set_params` changes on a running controller (declared in ``config.LIVE_SETTINGS``)
-    LIVE_SETTINGS = live_names("controller")
+    #: settings :meth:`set_params` changes on a running controller (the ``live`` ones of ControllerConfig)
+    LIVE_SETTINGS = live_fields(ControllerConfig)
 
     def set_params(self, **changes) -> None:
         """Change settings live (gain, rho, mode, model, ...); validated before anything changes.

@@ -45,9 +45,9 @@ import math
 
 import numpy as np
 
-from ..config import ControllerConfig
 from ..errors import ConfigError
 from .checks import all_finite
+from .config import ControllerConfig
 from .jacobian import BroydenJacobian, JacobianEstimator, RLSJacobian
 
 __all__ = [

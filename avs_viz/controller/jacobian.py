@@ -18,9 +18,9 @@ import math
 
 import numpy as np
 
-from ..config import ControllerConfig
 from ..errors import ConfigError
 from .checks import all_finite
+from .config import ControllerConfig
 
 
 class JacobianEstimator:

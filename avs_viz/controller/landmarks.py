@@ -28,8 +28,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import MIN_LANDMARKS
 from ..errors import TransitionFitError
+from .config import MIN_LANDMARKS
 from .vstif import TRANSITION_MODELS, TransitionModel
 
 

@@ -33,9 +33,9 @@ from typing import TYPE_CHECKING, ClassVar
 
 import numpy as np
 
-from ..config import MIN_LANDMARKS, MODELS
 from ..errors import TransitionFitError
 from .checks import all_finite
+from .config import MIN_LANDMARKS, MODELS
 
 if TYPE_CHECKING:
     from .stereo import StereoRectifier

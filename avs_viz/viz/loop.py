@@ -34,10 +34,11 @@ from typing import Any
 
 import numpy as np
 
-from ..config import LIVE_SETTINGS, MODES, LiveSetting, RunConfig
+from ..config import MODES, RunConfig
 from ..errors import AVSError, ConfigError
 from ..sim import Simulation
 from .remote import CompareProcessError, RemoteSimulation
+from .widgets import WIDGETS, Widget
 
 PLOT_WINDOW_S = 20.0  # [s] history shown in the plots
 TRAIL_S = 2.0  # [s] length of the target's trail
@@ -47,7 +48,7 @@ STATUS_HZ = 4.0
 NOTICE_S = 8.0  # [s] a notice stays this long in the status line
 COMPARE_OFF = "off"
 
-_SETTINGS = {s.name: s for s in LIVE_SETTINGS}
+_SETTINGS = {s.name: s for s in WIDGETS}
 
 
 def compare_choices(mode: str) -> tuple[str, ...]:
@@ -78,7 +79,7 @@ def live_value(run: RunConfig, name: str):
     return getattr(owner, name)
 
 
-def coerce(setting: LiveSetting, value):
+def coerce(setting: Widget, value):
     """A widget's value as the setting's type, or ``ConfigError`` with a one-line reason.
 
     Numbers may come as text (a typed box): empty or non-numeric text is refused here; the
@@ -297,7 +298,7 @@ class ControlLoop:
     def request(self, action: str, **params) -> None:
         """Queue a request for the control thread: the path every GUI callback takes.
 
-        ``request("set", speed_mm_s=600)`` (any of ``config.LIVE_SETTINGS``; a number may
+        ``request("set", speed_mm_s=600)`` (any of ``viz.widgets.WIDGETS``; a number may
         come as text), ``"run"`` (``on=True/False``, or toggle without it), ``"step"``,
         ``"reset"``, ``"compare"`` (``mode="off"`` or a mode name; ``on=True/False``),
         ``"rays"`` (``on=...``), ``"resync"`` (``folder=...``: show the applied values again).
@@ -544,7 +545,7 @@ class ControlLoop:
     def applied(self) -> dict[str, Any]:
         """The applied settings (control thread): every live setting, then the loop's own state."""
         rc = self.sim.run_config
-        out: dict[str, Any] = {s.name: live_value(rc, s.name) for s in LIVE_SETTINGS}
+        out: dict[str, Any] = {s.name: live_value(rc, s.name) for s in WIDGETS}
         out.update(
             vision=rc.world.vision,
             landmarks=rc.world.landmarks,

@@ -1,5 +1,5 @@
 """The demo's GUI: the status line, the run controls, one widget per live setting (built from
-:data:`avs_viz.config.LIVE_SETTINGS`), the camera images and the plots.
+:data:`avs_viz.viz.widgets.WIDGETS`), the camera images and the plots.
 
 Every callback only queues a request (``request(action, **params)``); the control thread
 applies it and then calls :meth:`Panels.show` with what it applied, which puts each widget
@@ -22,8 +22,8 @@ from typing import Any
 import numpy as np
 import viser
 
-from ..config import LIVE_SETTINGS
 from .loop import COMPARE_OFF, compare_choices
+from .widgets import WIDGETS
 
 MAIN_COLOR, GHOST_COLOR = "#1f77b4", "#ff7f0e"
 PLOTS = (
@@ -136,13 +136,13 @@ class Panels:
         self.reset.on_click(lambda _: self._send("reset"))
         self.compare.on_update(lambda e: self._send("compare", mode=e.target.value))
         self.rays.on_update(lambda e: self._send("rays", on=bool(e.target.value)))
-        self.settings = {s.name: s for s in LIVE_SETTINGS}
-        for s in LIVE_SETTINGS:
+        self.settings = {s.name: s for s in WIDGETS}
+        for s in WIDGETS:
             self.folders.setdefault(s.folder, []).append(s.name)
         for folder, names in self.folders.items():
             with gui.add_folder(folder):
                 form = None
-                for s in (x for x in LIVE_SETTINGS if x.name in names):
+                for s in (x for x in WIDGETS if x.name in names):
                     if s.choices:  # a dropdown needs no form: a pick is sent whole, never half-typed
                         form = None
                         self.handles[s.name] = h = self._widget(gui, s, applied[s.name])

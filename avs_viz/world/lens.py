@@ -15,11 +15,29 @@ not a lens: :func:`check_distortion` says so.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from ..config import check_distortion, fold_radius
+from ..errors import ConfigError
 
 __all__ = ["check_distortion", "distort", "distort_px", "fold_radius", "undistort", "undistort_px"]
+
+
+def fold_radius(k1: float) -> float:
+    """Normalised radius where the radial lens ``r (1 + k1 r^2)`` stops increasing: ``1 / sqrt(-3 k1)``
+    for ``k1 < 0``, ``inf`` otherwise."""
+    return 1.0 / math.sqrt(-3.0 * k1) if k1 < 0 else math.inf
+
+
+def check_distortion(k1: float, r_max: float) -> None:
+    """Raise :class:`ConfigError` unless the lens is monotone out to normalised radius ``r_max``
+    (e.g. the image corner, ``hypot(w/2, h/2) / f``)."""
+    if r_max >= fold_radius(k1):
+        raise ConfigError(
+            f"distortion k1 = {k1:g} folds the image back at r = {fold_radius(k1):.3f} "
+            f"(the image reaches r = {r_max:.3f}); use k1 >= {-1.0 / (3.0 * r_max**2):.3f}"
+        )
 
 
 def distort(xy: np.ndarray, k1: float) -> np.ndarray:

@@ -28,16 +28,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..config import PLANT_PRESETS, PlantConfig, _plant_number
 from ..errors import ConfigError
 from ..interface import JointLimits
+from .config import PLANT_PRESETS, PlantConfig
 
 #: switch times within this of a tick boundary [s] fall on it: a delay of N ticks then
 #: equals the whole-tick pipeline bit for bit, whatever the rounding of ``t + N dt``
 SWITCH_EPS_S = 1e-9
 
 
-#: the plant's settings and presets live with the rest of the configuration (``avs_viz.config``)
+#: the plant's settings and presets are the world's (``avs_viz.world.config``)
 __all__ = [
     "PLANT_PRESETS",
     "PlantConfig",
@@ -173,7 +173,7 @@ class JointPlant:
         """New drive settings and delay between ticks. Queued commands keep their switch
         times; later ones use the new delay (when it shrank, a newer command supersedes
         queued ones due at or after its own switch time)."""
-        d = _plant_number(delay_s, "plant delay")
+        d = float(delay_s)
         if not 0.0 <= d <= 1.0:
             raise ConfigError(f"plant delay must be in [0, 1000] ms, got {d * 1e3:g} ms")
         self.config = config

@@ -16,9 +16,9 @@ from typing import NamedTuple
 
 import numpy as np
 
-from ..config import WorldConfig
 from ..interface import JointLimits
 from .camera import PinholeCamera, StereoRig, inv_T, make_T, project_cw, world_to_cam
+from .config import WorldConfig
 from .lens import distort_px
 from .paths import LinePath
 from .plant import JointPlant, PlantStep, exposure_times

@@ -1,6 +1,6 @@
 """Fault scenarios on the headless runner: what the user sees, what the arm does, recovery.
 
-``python -m avs_viz.faults`` prints the README's fault table (render vision by default);
+``python -m avs_viz.experiments.faults`` prints the README's fault table (render vision by default);
 ``--json FILE`` also writes the reports as strict JSON.
 
 What the arm does is measured where it can go wrong: on the command that reaches the arm,
@@ -20,10 +20,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .config import RunConfig
-from .errors import AVSError, ConfigError
-from .jsonout import dumps, plain
-from .sim import Simulation
+from ..config import RunConfig
+from ..errors import AVSError, ConfigError
+from ..jsonout import dumps, plain
+from ..sim import Simulation
 
 
 @dataclass(frozen=True)
@@ -152,7 +152,8 @@ def _px(v: float, digits: int) -> str:
 
 def markdown(reports: list[FaultReport], base: RunConfig) -> str:
     lines = [
-        f"Measured with `python -m avs_viz.faults --vision {base.world.vision}` ({base.world.vision} vision, "
+        f"Measured with `python -m avs_viz.experiments.faults --vision {base.world.vision}` "
+        f"({base.world.vision} vision, "
         f"{base.world.path} path at {base.world.speed_mm_s:g} mm/s, extended AVS, seed {base.seed}).",
         "",
         "| fault | what the user sees | what the arm does | error before / peak | recovery |",
@@ -180,7 +181,7 @@ def markdown(reports: list[FaultReport], base: RunConfig) -> str:
 
 
 def main(argv=None) -> int:
-    p = argparse.ArgumentParser(prog="python -m avs_viz.faults", description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(prog="python -m avs_viz.experiments.faults", description=__doc__.splitlines()[0])
     p.add_argument("--vision", choices=("render", "geometric"), default="render")
     p.add_argument("--speed", type=float, default=300.0)
     p.add_argument("--duration", type=float, default=10.0)

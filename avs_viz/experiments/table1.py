@@ -2,26 +2,27 @@
 
 Controllers: conventional AVS; extended AVS as the paper built it (the ``paper`` scene with
 its 3 landmarks, the 3x3 ``paper`` model); extended AVS with our default (``projective``, 12
-landmarks); and the landmark-free rival, dynamic Broyden. The sweep is
-the built-in study of :mod:`avs_viz.study` (the same definition as
-``assets/studies/table1.toml``): the controllers are its variants, the speeds its grid, and
-the scenario flags its base; its rows go to ``runs.jsonl`` in the output folder as they
+landmarks); and the landmark-free rival, dynamic Broyden. The sweep runs the study file
+``assets/studies/table1.toml`` as any study is run: the controllers are its variants, the
+speeds its grid, and the sweep's flags go over its base; its rows go to ``runs.jsonl`` in the output folder as they
 finish, so an interrupted sweep finishes where it stopped. ``table1.md``, ``table1.json``
 and ``table1.png`` are made from the rows, with the paper's numbers beside ours.
 """
 
 from __future__ import annotations
 
-import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .config import TABLE1_SPEEDS, ControllerConfig, RunConfig
-from .errors import ConfigError
-from .jsonout import dumps
+from ..assets import assets_dir
+from ..config import TABLE1_SPEEDS, ControllerConfig, RunConfig, resolve, settings_of
+from ..jsonout import dumps
+from .engine import run_study
+from .provenance import provenance_text
+from .studyfile import Study, load_study, with_changes
 
 #: The paper's Table 1 [px]: speed [mm/s] -> (proposed, conventional); None where it failed.
 PAPER_TABLE1 = {
@@ -38,83 +39,42 @@ PAPER_PX_S = {150: 32.4, 300: 64.8, 600: 129.6, 750: 162.0, 900: 194.4, 1200: 25
 
 @dataclass(frozen=True)
 class Controller:
-    """A variant of the study: ``key`` its name, ``changes`` its settings under the CLI's names."""
+    """A variant of the Table 1 study: ``key`` its name, ``label`` its column, ``changes`` its settings."""
 
     key: str
     label: str
     changes: dict
 
 
-CONTROLLERS = (
-    Controller("conventional", "conventional AVS", dict(mode="conventional")),
-    # the paper's scene (assets/scenes/paper.toml); its 3 reference markers also when the base sets landmarks
-    Controller(
-        "paper3",
-        "extended, paper's 3x3 model, 3 landmarks",
-        dict(mode="extended", model="paper", scene="paper", landmarks=3),
-    ),
-    Controller(
-        "projective12",
-        "extended, projective model, 12 landmarks",
-        dict(mode="extended", model="projective", landmarks=12),
-    ),
-    # the landmark-free rival (Piepmeier et al.): the same world as projective12; the mode uses no landmark
-    Controller("dynamic-broyden", "dynamic Broyden, no landmarks", dict(mode="dynamic-broyden", landmarks=12)),
-)
+def table1_file() -> Path:
+    """The Table 1 study, ``assets/studies/table1.toml``."""
+    return assets_dir() / "studies" / "table1.toml"
 
 
-def _toml(v) -> str:
-    return json.dumps(v)  # strings, numbers, booleans and lists of them read the same in TOML
+def table1_study(base: dict | None = None, seeds=None, speeds=None) -> Study:
+    """The Table 1 study file, with ``base`` settings over its own ``[base]`` (the sweep's
+    flags), ``seeds`` (a list) and ``speeds`` [mm/s] in place of its own."""
+    study = load_study(table1_file())
+    changes = {}
+    if base:
+        changes["base"] = {**study.base, **{k: v for k, v in base.items() if k not in ("seed", "speed")}}
+    if seeds is not None:
+        changes["seeds"] = tuple(seeds)
+    if speeds is not None:
+        changes["grid"] = {**study.grid, "speed": [float(v) for v in speeds]}
+    return with_changes(study, **changes) if changes else study
 
 
-def table1_toml(base: dict, seeds, speeds=TABLE1_SPEEDS) -> str:
-    """The Table 1 study as TOML: ``base`` settings (CLI names), ``seeds`` (a list), the controllers as variants."""
-    lines = ['name = "table1"', f"seeds = {_toml(list(seeds))}", "", "[base]"]
-    lines += [f"{k} = {_toml(v)}" for k, v in base.items() if k not in ("seed", "speed")]
-    lines += ["", "[grid]", f"speed = {_toml([float(s) for s in speeds])}"]
-    for c in CONTROLLERS:
-        lines += ["", "[[variant]]", f"name = {_toml(c.key)}"] + [f"{k} = {_toml(v)}" for k, v in c.changes.items()]
-    lines += ["", "[[output]]", 'metric = "mean_error_px"', 'against = ["speed"]', 'by = "variant"', "log = true"]
-    return "\n".join(lines) + "\n"
+def controllers(study: Study | None = None) -> tuple[Controller, ...]:
+    """The study's variants as the table's columns, in the file's order."""
+    study = study or load_study(table1_file())
+    return tuple(Controller(k, study.labels.get(k, k), dict(v)) for k, v in study.variants.items())
 
 
-def settings_of(run: RunConfig) -> dict:
-    """The command-line settings that build ``run`` (checked by building it again); raises
-    ConfigError when ``run`` has a setting the command line cannot express."""
-    from .study import canonical, parse_settings
-
-    w, c = run.world, run.controller
-    occ = []
-    for what, idx, t0, t1 in w.occlusions:
-        occ.append(f"{what}{idx if what == 'landmark' else ''}:{t0!r}-{t1!r}")
-    s = dict(
-        mode=c.mode,
-        model=c.model,
-        gain=c.gain,
-        rho=c.rho,
-        latency=c.latency_ticks,
-        estimator=c.estimator,
-        arm=w.arm,
-        speed=w.speed_mm_s,
-        landmarks=w.landmarks,
-        vision=w.vision,
-        path=w.path,
-        duration=run.duration,
-        seed=run.seed,
-    )
-    if w.noise_px is not None:
-        s["noise"] = w.noise_px
-    if occ:
-        s["occlude"] = occ
-    if w.moving_landmark is not None:
-        s["moving_landmark"] = f"{w.moving_landmark}@{w.moving_landmark_start!r}"
-    args, again = parse_settings(s)
-    if again != run:
-        raise ConfigError(
-            "the sweep's base configuration has settings the command line cannot express; "
-            "pass the settings (CLI names) instead of a RunConfig"
-        )
-    return canonical(args)
+#: The four controllers of ``assets/studies/table1.toml``: conventional AVS; extended AVS as the
+#: paper built it (its scene, 3 landmarks, its 3x3 model); extended AVS with our default model;
+#: and the landmark-free rival, dynamic Broyden.
+CONTROLLERS = controllers()
 
 
 def run_sweep(
@@ -134,11 +94,9 @@ def run_sweep(
             RunConfig the CLI can express. Its seed is the first of ``seeds`` consecutive seeds.
         progress: true for a progress bar on stderr.
     """
-    from .study import config_from_settings, parse_study, run_study
-
     settings = dict(base) if isinstance(base, dict) else settings_of(base)
     first = int(settings.get("seed", 0))
-    study = parse_study(table1_toml(settings, range(first, first + seeds), speeds), name="table1", where="table1")
+    study = table1_study(settings, range(first, first + seeds), speeds)
     t0 = time.perf_counter()
     res = run_study(study, out, jobs=jobs, scheduler=scheduler, progress=bool(progress), report=False)
     wall = time.perf_counter() - t0
@@ -147,7 +105,7 @@ def run_sweep(
         for r in study.runs
         if r.key in res.rows
     ]
-    run = config_from_settings(dict(settings, seed=first))
+    run = resolve(dict(settings, seed=first))
     table = summarise(results, speeds)
     hw = next((r for _, _, r in results if r.get("plant") is not None), {})
     doc = {
@@ -163,6 +121,8 @@ def run_sweep(
             "first_seed": first,
             "workers": res.workers,
         },
+        "code": provenance_text([r for _, _, r in results]),
+        "commits": sorted({str(r.get("commit")) for _, _, r in results}),
         "wall_s": wall,
         "runs_computed": res.computed,
         "runs_reused": res.skipped,
@@ -287,6 +247,8 @@ def markdown(doc: dict) -> str:
         "A run fails when the target leaves an image or the tracker loses it, or when its set-up is "
         "refused (e.g. a rectification whose calibration residual is too large).",
     ]
+    if doc.get("code"):
+        lines += ["", doc["code"]]
     reasons = sorted({r["error"] for r in doc["runs"] if r.get("error")})
     if reasons:
         lines += ["", "Refused set-ups:", ""] + [f"- {e}" for e in reasons]
