@@ -134,6 +134,21 @@ class ControllerConfig:
             the VSTIF's plausibility check; ``False`` (the default): the estimate whole. With
             ``null_gain`` 0.5 it kept the render start-up at 2 px (seeds 6 and 15 of 20) but cost
             the ideal Table 1 up to 0.11 px at 150-300 mm/s (``docs/controller_hardware.md`` Sec. 3).
+        guard: scale a command faster than ``u_max`` of the velocity limits as a whole (its
+            direction kept) and stop a joint a margin before its limit (``controller.guard``);
+            ``False``: the plain joint clamp of the published method, each joint clipped to its
+            velocity limit and stopped at its position limit (``u_max`` then unused).
+        ff_accel: ``imm``, ``ca``, with ``drive_id``: feed the filtered target acceleration forward
+            too (``controller.law.servo_command``); ``False``: its velocity alone.
+        ff_filter: extended mode: feed forward the ``ff_model`` filter's estimate of the target's
+            image motion; ``False``: the published feed-forward of eq. 29, the last tick's
+            ``dx'_ro / T`` unfiltered (``ff_model``, ``ff_accel``, ``ff_shrink`` then unused).
+        explore_until_known: explore on past ``explore_cycles`` while the initial Jacobian's
+            relative standard error exceeds ``explore_rel_se``; ``False``: exactly
+            ``explore_cycles`` cycles.
+        vstif_gate: extended mode: a VSTIF whose self-motion disagrees with the self-motion
+            expected otherwise (``ff_fill`` says which) by more than 5 px plus half of it is
+            rejected, the Jacobian frozen that tick; ``False``: every VSTIF is used.
     """
 
     mode: str = "extended"
@@ -169,6 +184,11 @@ class ControllerConfig:
     ff_imm_switch: float = 0.02
     ff_fill: bool = True
     ff_shrink: bool = False
+    guard: bool = True
+    ff_accel: bool = True
+    ff_filter: bool = True
+    explore_until_known: bool = True
+    vstif_gate: bool = True
 
     def __post_init__(self):
         _check(self.mode in MODES, f"unknown mode {self.mode!r}; choose one of {', '.join(MODES)}")
@@ -250,6 +270,8 @@ class ControllerConfig:
             _check(
                 len(self.x_od) == 4 and all(math.isfinite(float(v)) for v in self.x_od), "x_od must be 4 finite numbers"
             )
+        for name in ("guard", "ff_accel", "ff_filter", "explore_until_known", "vstif_gate"):
+            _check(isinstance(getattr(self, name), bool), f"{name} must be true or false, got {getattr(self, name)!r}")
 
 
 def _plant_number(x, name: str, allow_inf: bool = False) -> float:

@@ -113,3 +113,84 @@ def test_the_checker_catches_a_broken_direction():
     }
     assert violations("from ..interface import JointLimits\n", w, WORLD_OWN, WORLD_THIRD) == set()
     assert violations("import viser\n", w, WORLD_OWN, WORLD_THIRD) == {"viser"}
+
+
+def package_graph(sources: dict[str, str]) -> dict[str, set[str]]:
+    """The import graph of a package's modules: ``sources`` maps each module's file name
+    (``avs_viz.controller.control``, a package as ``avs_viz.controller.__init__``) to its source;
+    each module points to the package modules it names in any import (inside functions too),
+    an imported attribute standing for its module and ``a.b.__init__`` for the package ``a.b``."""
+    names = {m.removesuffix(".__init__"): m for m in sources}
+    graph = {}
+    for name, file in names.items():
+        edges = set()
+        for imp in imports_of(sources[file], file):
+            while imp and imp not in names:  # an attribute (a function, a class): its module
+                imp = imp.rpartition(".")[0]
+            if imp and imp != name:
+                edges.add(imp)
+        graph[name] = edges
+    return graph
+
+
+def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """A circle of imports in ``graph`` (its modules in order, the first repeated at the end), or ``None``."""
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+    path: list[str] = []
+
+    def visit(node: str) -> list[str] | None:
+        state[node] = 1
+        path.append(node)
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == 1:
+                return path[path.index(nxt) :] + [nxt]
+            if nxt not in state and (found := visit(nxt)):
+                return found
+        path.pop()
+        state[node] = 2
+        return None
+
+    for node in sorted(graph):
+        if node not in state and (found := visit(node)):
+            return found
+    return None
+
+
+#: imports known to close a circle, outside the controller, until their issue removes them:
+#: ``study`` reads its settings through ``cli``'s parser (the "One schema" issue moves that
+#: into the schema). The test below fails when one of them is gone, so the list only shrinks.
+KNOWN_CIRCLE_IMPORTS = {("avs_viz.study", "avs_viz.cli")}
+
+
+def test_no_module_of_the_package_imports_itself_through_others():
+    """No circle in the package's import graph, lazy imports inside functions included."""
+    sources = {m: s for m, s in modules()}
+    for sub in sorted({p.parent for p in PKG.rglob("*.py")} - {PKG}):
+        sources.update(modules(str(sub.relative_to(PKG))))
+    assert len(sources) == len(list(PKG.rglob("*.py")))
+    graph = package_graph(sources)
+    assert "avs_viz.controller.control" in graph["avs_viz.sim"]  # the graph sees the imports
+    for a, b in KNOWN_CIRCLE_IMPORTS:
+        assert b in graph[a], f"{a} no longer imports {b}: remove it from KNOWN_CIRCLE_IMPORTS"
+        graph[a] = graph[a] - {b}
+    cycle = find_cycle(graph)
+    assert cycle is None, " -> ".join(cycle)
+
+
+def test_the_cycle_finder_catches_a_circle_through_a_lazy_import():
+    sources = {
+        "avs_viz.controller.__init__": '"""the package"""\n',
+        "avs_viz.controller.law": "import numpy as np\n",
+        "avs_viz.controller.control": "from .law import servo_command\nfrom .dynamic_broyden import make\n",
+        "avs_viz.controller.dynamic_broyden": "def f():\n    from .control import servo_command\n",
+    }
+    graph = package_graph(sources)
+    assert graph["avs_viz.controller.control"] == {"avs_viz.controller.law", "avs_viz.controller.dynamic_broyden"}
+    assert find_cycle(graph) == [
+        "avs_viz.controller.control",
+        "avs_viz.controller.dynamic_broyden",
+        "avs_viz.controller.control",
+    ]
+    sources["avs_viz.controller.dynamic_broyden"] = "from .law import servo_command\n"
+    assert find_cycle(package_graph(sources)) is None
+    assert find_cycle({"a": {"a.b"}, "a.b": {"c"}, "c": {"a"}}) == ["a", "a.b", "c", "a"]

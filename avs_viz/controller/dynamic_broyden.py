@@ -27,7 +27,7 @@ unchanged, on ``phi`` instead of ``dtheta`` (each equation lives there once):
 
 The control law is the dynamic Gauss-Newton step in velocity form,
 :math:`u = J^+ (K e - v)` with ``e = x_od - x``: eq. 29 with :math:`\\dot x'_{ro} = v`, so
-:func:`dynamic_gauss_newton_command` is :func:`~avs_viz.controller.control.servo_command`
+:func:`dynamic_gauss_newton_command` is :func:`~avs_viz.controller.law.servo_command`
 (same damped pseudo-inverse, latency prediction, null-space term); the controller's guard
 clamps it as it clamps the other modes' commands.
 
@@ -49,6 +49,7 @@ from ..config import ControllerConfig
 from ..errors import ConfigError
 from .checks import all_finite
 from .jacobian import BroydenJacobian, JacobianEstimator, RLSJacobian
+from .law import servo_command
 
 __all__ = [
     "DynamicBroyden",
@@ -361,7 +362,7 @@ def dynamic_gauss_newton_command(
     .. math:: u = \\hat J^+ (K (x_{od} - x_{pred}) - \\hat v) + (I - \\hat J^+ \\hat J) k_n (\\theta_h - \\theta)
 
     This is eq. 29 with the estimated ``v`` in place of the VSTIF's target motion, so it is
-    :func:`~avs_viz.controller.control.servo_command` (damped pseudo-inverse, latency
+    :func:`~avs_viz.controller.law.servo_command` (damped pseudo-inverse, latency
     prediction ``x_pred``, null-space term); no new law. The published step
     ``dtheta = -J^+ (f + f_t h)`` (``f = x - x_od``, ``f_t = v``) is this with ``K = 1/h``.
 
@@ -376,6 +377,4 @@ def dynamic_gauss_newton_command(
     Returns:
         ``(u, v)``: joint velocity (n,) [rad/s] before the guard, and the ``v`` fed forward.
     """
-    from .control import servo_command  # control builds this module's estimators: imported here, not at the top
-
     return servo_command(c, estimator.J, x_od, x_o, theta, estimator.v, pending, theta_home)

@@ -3,12 +3,17 @@
 The split (eqs. 26-27) gives each tick the target's image motion ``dx'_ro`` in a virtually
 static image; its finite difference carries the pixel noise of two measurements. A
 constant-velocity Kalman filter per feature coordinate on the accumulated motion gives
-the velocity :math:`\\dot x'_{ro}` that the control law feeds forward.
+the velocity :math:`\\dot x'_{ro}` that the control law feeds forward; a constant-acceleration
+one, or the two interacting (IMM), its acceleration too. :class:`RawTargetMotion` is the
+published feed-forward, the finite difference unfiltered. :func:`make_target_filter` builds the
+one the settings name.
 """
 
 from __future__ import annotations
 
 import numpy as np
+
+from ..config import ControllerConfig
 
 
 class TargetMotionFilter:
@@ -398,3 +403,61 @@ class IMMTargetFilter(_Kinematics):
         self._v_peak = np.maximum(np.abs(self._x[:, 1]), self.PEAK_DECAY * self._v_peak)
         self.n += 1
         return self.velocity
+
+
+class RawTargetMotion:
+    """The published feed-forward (eq. 29): the last tick's target motion over the period,
+    :math:`\\dot x'_{ro} = \\Delta x'_{ro} / T`, unfiltered (the interface of the filters above).
+
+    Args:
+        m: number of feature coordinates.
+        dt: the control period T [s].
+    """
+
+    def __init__(self, m: int, dt: float):
+        self.m, self.dt = m, dt
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the target's motion: no velocity."""
+        self._v = np.zeros(self.m)
+        self.n = 0
+
+    @property
+    def velocity(self) -> np.ndarray:
+        """The target's image velocity [px/s], (m,): the last ``dx'_ro / T``, zero before one."""
+        return self._v.copy()
+
+    def update(self, dx_target: np.ndarray) -> np.ndarray:
+        """Take one step's target motion ``dx'_ro`` (m,) [px]; returns the velocity [px/s]."""
+        dx = np.asarray(dx_target, dtype=float)
+        if dx.shape != (self.m,):
+            raise ValueError(f"update expects ({self.m},) target motion, got {dx.shape}")
+        self._v = dx / self.dt
+        self.n += 1
+        return self.velocity
+
+
+TargetFilter = TargetMotionFilter | AdaptiveTargetFilter | IMMTargetFilter | RawTargetMotion
+
+
+def make_target_filter(m: int, c: ControllerConfig) -> TargetFilter:
+    """The target-motion estimate the settings name for ``m`` feature coordinates: without
+    ``ff_filter`` the raw :class:`RawTargetMotion`, else the ``ff_model`` filter (``"imm"``
+    :class:`IMMTargetFilter`, ``"ca"`` :class:`AdaptiveTargetFilter`, ``"cv"``
+    :class:`TargetMotionFilter`) with the config's noise settings."""
+    if not c.ff_filter:
+        return RawTargetMotion(m, c.dt)
+    if c.ff_model == "imm":
+        return IMMTargetFilter(
+            m,
+            c.dt,
+            c.ff_meas_noise_px,
+            c.ff_accel_px_s2,
+            c.ff_jerk_px_s3,
+            p_switch=c.ff_imm_switch,
+            gate=c.ff_restart_gate,
+        )
+    if c.ff_model == "ca":
+        return AdaptiveTargetFilter(m, c.dt, c.ff_meas_noise_px, c.ff_jerk_px_s3, c.ff_maneuver_gate)
+    return TargetMotionFilter(m, c.dt, c.ff_meas_noise_px, c.ff_accel_px_s2, c.ff_maneuver_gate)
