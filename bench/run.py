@@ -182,6 +182,7 @@ _WRAPPED = (
     "views",
     "fk",
     "_split",
+    "split",
     "true_jacobian",
     "true_feature",
     "project",
@@ -200,7 +201,8 @@ def _clean_copy(obj):
         seen.add(id(o))
         for name in _WRAPPED:
             o.__dict__.pop(name, None)
-        stack.extend(v for v in vars(o).values() if hasattr(v, "__dict__") and type(v).__module__.startswith("avs_viz"))
+        inside = [x for v in vars(o).values() for x in (v.values() if isinstance(v, dict) else (v,))]
+        stack.extend(v for v in inside if hasattr(v, "__dict__") and type(v).__module__.startswith("avs_viz"))
     return c
 
 
@@ -247,8 +249,8 @@ def capture(vision: str, ticks: int, warm: int = 15, seed: int = 0) -> Capture:
         "world.project": _Counter(w, "project"),
         "vision.measure": _Counter(vis, "measure"),
     }
-    if hasattr(ctrl, "_split"):
-        counters["controller._split"] = _Counter(ctrl, "_split")
+    if ctrl.config.mode == "extended":  # the VSTIF split, a part of the extended mode
+        counters["controller._split"] = _Counter(ctrl.mode, "split")
     if ctrl.estimator is not None:
         counters["estimator.update"] = _Counter(ctrl.estimator, "update")
     if vision == "render":
