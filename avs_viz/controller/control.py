@@ -41,6 +41,7 @@ from .jacobian import BroydenJacobian, JacobianEstimator, RLSJacobian
 from .landmarks import LandmarkQualifier
 from .law import damped_pinv, servo_command
 from .modes import Mode, mode_class
+from .modes.extended import ExtendedMode
 from .predictor import DriveModel
 from .status import ControllerStatus
 from .stereo import StereoRectifier
@@ -155,7 +156,11 @@ class AVSController:
     @property
     def mode(self) -> Mode:
         """The mode ``config.mode`` names (:mod:`.modes`), with its state since the start."""
-        name = self.config.mode
+        return self._mode_named(self.config.mode)
+
+    def _mode_named(self, name: str) -> Mode:
+        """The mode ``name``, built on first use; a mode switched away from and back keeps its
+        state (a restart forgets every mode's)."""
         mode = self._modes.get(name)
         if mode is None:
             mode = self._modes[name] = mode_class(name)(self)
@@ -337,8 +342,5 @@ class AVSController:
         return self._extended.v_ff()
 
     @property
-    def _extended(self):
-        mode = self._modes.get("extended")
-        if mode is None:
-            mode = self._modes["extended"] = mode_class("extended")(self)
-        return mode
+    def _extended(self) -> ExtendedMode:
+        return self._mode_named("extended")

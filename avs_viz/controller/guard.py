@@ -49,11 +49,12 @@ class Guard:
         """The command ``u`` (n,) [rad/s] at the joints ``theta`` (n,) [rad], within the limits.
 
         A non-finite command, or one of the wrong shape, becomes zero. With ``c.guard``: a
-        command faster than ``u_max`` times a joint's velocity limit is scaled down, all joints
-        by one factor :math:`1 / \\max_i(|u_i| / (u_{max} \\dot\\theta_{i,max}))`; a joint within
-        ``0.02 rad + u_max v_max T (N + 1)`` of a limit (``N`` latency ticks) is not driven
-        further into it. Without: :math:`u_i` clipped to :math:`\\pm\\dot\\theta_{i,max}` on its
-        own, and a joint at or beyond a limit not driven further.
+        command faster than ``u_max`` times a joint's velocity limit :math:`\\dot\\theta_{i,max}`
+        is scaled down, all joints by one factor :math:`1 / \\max_i(|u_i| / (u_{max}
+        \\dot\\theta_{i,max}))`; a joint within :math:`0.02 + u_{max} \\dot\\theta_{i,max} T (N + 1)`
+        [rad] of a limit (``N`` latency ticks) is not driven further into it. Without: each
+        :math:`u_i` clipped to :math:`\\pm\\dot\\theta_{i,max}` on its own, and a joint at or
+        beyond a limit not driven further.
         """
         u = np.asarray(u, dtype=float)
         if u.shape != (self.n,) or not all_finite(u):

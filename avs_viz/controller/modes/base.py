@@ -24,6 +24,7 @@ import numpy as np
 
 from ...config import ControllerConfig
 from ...interface import Observation
+from ..dynamic_broyden import DynamicEstimator
 from ..jacobian import JacobianEstimator, make_estimator
 from ..landmarks import LandmarkQualifier
 from ..status import ControllerStatus
@@ -40,7 +41,7 @@ class ModeHost(Protocol):
     """What a mode sees of the controller (:class:`~avs_viz.controller.control.AVSController`)."""
 
     config: ControllerConfig
-    estimator: JacobianEstimator
+    estimator: JacobianEstimator | DynamicEstimator
     filter: TargetFilter  # the target-motion estimate (``config.ff_model``, ``ff_filter``)
     status: ControllerStatus
     landmarks: LandmarkQualifier | None
@@ -65,7 +66,7 @@ class Mode(ABC):
     def __init__(self, host: ModeHost):
         self.host = host
 
-    def make_estimator(self, config: ControllerConfig, J0: np.ndarray) -> JacobianEstimator:
+    def make_estimator(self, config: ControllerConfig, J0: np.ndarray) -> JacobianEstimator | DynamicEstimator:
         """The online estimate from the exploration's ``J0`` (m, n) [px/rad]: of ``J`` (eq. 6),
         RLS or Broyden as ``config.estimator`` says."""
         return make_estimator(config, J0)
