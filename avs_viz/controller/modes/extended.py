@@ -22,7 +22,7 @@ import numpy as np
 
 from ...interface import Observation
 from ..vstif import VSTIFSplit, split_rectified
-from .base import FeedForward, Mode
+from .base import FeedForward, Mode, ModeHost
 
 __all__ = ["ExtendedMode"]
 
@@ -36,7 +36,7 @@ class ExtendedMode(Mode):
     #: ticks the target-motion estimate is kept without a VSTIF before it is dropped (ff_fill off)
     COAST_TICKS = 15
 
-    def __init__(self, host):
+    def __init__(self, host: ModeHost):
         super().__init__(host)
         self.coast = 0  # ticks in a row without a VSTIF
         self.fallback = False  # the last fit used the paper's model in place of the configured one
