@@ -58,7 +58,7 @@ def _default_words(e: Entry) -> str:
 def _flag_help(e: Entry) -> str:
     s = e.setting
     unit = s.alias_unit or s.unit
-    rng = "" if s.choices else s.range_text(s.alias_scale, unit)
+    rng = "" if s.options else s.range_text(s.alias_scale, unit)
     text = s.help + (f" [{unit}]" if unit and not rng else "") + (f", {rng}" if rng else "")
     text += f" (default {_default_words(e)}; {e.path})"
     return text.replace("%", "%%")
@@ -76,8 +76,8 @@ def _add_setting(group, e: Entry) -> None:
         kw["metavar"] = s.metavar
         if e.path == "world.occlusions":
             kw["action"] = "append"
-    elif s.choices:
-        kw["choices"] = s.choices
+    elif s.options:
+        kw["choices"] = s.options
     elif e.kind in ("float", "int"):
         kw["type"] = _number(float if e.kind == "float" else int, s.inf_ok)
         kw["metavar"] = s.metavar or ("N" if e.kind == "int" else "X")
@@ -191,7 +191,7 @@ def build_parser() -> argparse.ArgumentParser:
         nargs="?",
         const=True,
         default=None,
-        choices=SCHEMA["controller.mode"].setting.choices,
+        choices=SCHEMA["controller.mode"].setting.options,
         metavar="MODE",
         help="start with a second, translucent arm running MODE on the same target (a bare --compare: the other mode)",
     )

@@ -459,7 +459,7 @@ def format_schema() -> str:
         alias = e.flag or ""
         if alias and s.alias_unit:
             alias += f" [{s.alias_unit}]"
-        rng = s.range_text(1.0, "") if not s.choices else "|".join(map(str, s.choices))
+        rng = s.range_text(1.0, "") if not s.options else "|".join(map(str, s.options))
         help_ = s.help + (f" (none: {s.none_means})" if s.none_means and e.default is None else "")
         help_ += " (live)" if s.live else ""
         rows.append((path, alias, s.unit, rng, _default_text(e), help_))

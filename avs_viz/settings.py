@@ -30,7 +30,8 @@ class Setting:
         unit: the field's unit, e.g. ``"s"``, ``"px"``, ``"1/s"``; ``""`` for none.
         low, high: the range (``None``: unbounded on that side); ``low_open``/``high_open``
             make an end exclusive.
-        choices: the allowed values of a text setting.
+        choices: the allowed values of a text setting, or a function giving them (a registry
+            that grows: the controller's modes); :attr:`options` reads either.
         inf_ok: a float that may be ``inf`` (a bound that is "none").
         alias: the command line's flag for it (``speed`` for ``--speed``), also a name in
             study and scene files; ``None``: the dotted path only.
@@ -52,7 +53,7 @@ class Setting:
     high: float | None = None
     low_open: bool = False
     high_open: bool = False
-    choices: tuple = ()
+    choices: tuple | Callable = ()
     inf_ok: bool = False
     alias: str | None = None
     alias_unit: str | None = None
@@ -63,11 +64,16 @@ class Setting:
     none_means: str = ""
     metavar: str | None = None
 
+    @property
+    def options(self) -> tuple:
+        """The allowed values (``choices``, called when it is a function); empty for a number."""
+        return tuple(self.choices() if callable(self.choices) else self.choices)
+
     def range_text(self, scale: float = 1.0, unit: str | None = None) -> str:
         """The range in words, e.g. ``[0, 5000] mm/s``, ``(0, 1]``, ``one of line, circle``;
         ``scale`` divides the ends (a range in the alias's unit)."""
-        if self.choices:
-            return "one of " + ", ".join(map(str, self.choices))
+        if self.options:
+            return "one of " + ", ".join(map(str, self.options))
         if self.low is None and self.high is None:
             return ""
 
@@ -134,8 +140,8 @@ def check_value(name: str, value, kind: str, none_ok: bool, s: Setting, shown=No
     if kind == "str":
         if not isinstance(value, str):
             bad("text")
-        if s.choices and value not in s.choices:
-            raise ConfigError(f"unknown {name} {value!r}; choose one of {', '.join(s.choices)}")
+        if s.options and value not in s.options:
+            raise ConfigError(f"unknown {name} {value!r}; choose one of {', '.join(s.options)}")
         return
     if kind == "tuple":
         if not isinstance(value, tuple):

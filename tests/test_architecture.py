@@ -123,72 +123,6 @@ def test_the_controller_reads_only_its_own_part_of_the_configuration():
         assert not {n for n in imports_of(source, module) if n == "avs_viz.config" or n.startswith("avs_viz.world")}
 
 
-def import_graph(sources: dict[str, str]) -> dict[str, set[str]]:
-    """``{module: modules of the package it imports}`` (any import, also one inside a function)."""
-    graph = {}
-    for module, source in sources.items():
-        edges = set()
-        for name in imports_of(source, module):
-            while name and name not in sources:
-                name = name.rpartition(".")[0]  # ``from pkg import function``: the module pkg
-            if name and name != module:
-                edges.add(name)
-        graph[module] = edges
-    return graph
-
-
-def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
-    """One circle of the graph as a list of modules (its first repeated at the end), or None."""
-    state: dict[str, int] = {}
-    stack: list[str] = []
-
-    def visit(node):
-        state[node] = 1
-        stack.append(node)
-        for nxt in sorted(graph.get(node, ())):
-            if state.get(nxt) == 1:
-                return stack[stack.index(nxt) :] + [nxt]
-            if nxt not in state:
-                found = visit(nxt)
-                if found:
-                    return found
-        state[node] = 2
-        stack.pop()
-        return None
-
-    for node in sorted(graph):
-        if node not in state:
-            found = visit(node)
-            if found:
-                return found
-    return None
-
-
-def all_sources() -> dict[str, str]:
-    out = {}
-    for f in sorted(PKG.rglob("*.py")):
-        rel = f.relative_to(PKG.parent).with_suffix("")
-        parts = rel.parts[:-1] if rel.parts[-1] == "__init__" else rel.parts
-        out[".".join(parts)] = f.read_text()
-    return out
-
-
-def test_the_import_graph_has_no_circle():
-    assert find_cycle(import_graph(all_sources())) is None
-
-
-def test_the_cycle_finder_finds_a_circle():
-    sources = {
-        "avs_viz.a": "from .b import x\n",
-        "avs_viz.b": "def f():\n    from . import c\n",
-        "avs_viz.c": "from avs_viz.a import y\n",
-        "avs_viz.d": "import numpy\n",
-    }
-    assert find_cycle(import_graph(sources)) == ["avs_viz.a", "avs_viz.b", "avs_viz.c", "avs_viz.a"]
-    del sources["avs_viz.c"]
-    assert find_cycle(import_graph(sources)) is None
-
-
 def test_the_checker_catches_a_broken_direction():
     """Each rule fails on a module that breaks it (so the tests above can fail)."""
     m = "avs_viz.controller.vstif"
@@ -207,3 +141,75 @@ def test_the_checker_catches_a_broken_direction():
     }
     assert violations("from ..interface import JointLimits\n", w, WORLD_OWN, WORLD_THIRD) == set()
     assert violations("import viser\n", w, WORLD_OWN, WORLD_THIRD) == {"viser"}
+
+
+def package_graph(sources: dict[str, str]) -> dict[str, set[str]]:
+    """The import graph of a package's modules: ``sources`` maps each module's file name
+    (``avs_viz.controller.control``, a package as ``avs_viz.controller.__init__``) to its source;
+    each module points to the package modules it names in any import (inside functions too),
+    an imported attribute standing for its module and ``a.b.__init__`` for the package ``a.b``."""
+    names = {m.removesuffix(".__init__"): m for m in sources}
+    graph = {}
+    for name, file in names.items():
+        edges = set()
+        for imp in imports_of(sources[file], file):
+            while imp and imp not in names:  # an attribute (a function, a class): its module
+                imp = imp.rpartition(".")[0]
+            if imp and imp != name:
+                edges.add(imp)
+        graph[name] = edges
+    return graph
+
+
+def find_cycle(graph: dict[str, set[str]]) -> list[str] | None:
+    """A circle of imports in ``graph`` (its modules in order, the first repeated at the end), or ``None``."""
+    state: dict[str, int] = {}  # 1: on the current path, 2: done
+    path: list[str] = []
+
+    def visit(node: str) -> list[str] | None:
+        state[node] = 1
+        path.append(node)
+        for nxt in sorted(graph.get(node, ())):
+            if state.get(nxt) == 1:
+                return path[path.index(nxt) :] + [nxt]
+            if nxt not in state and (found := visit(nxt)):
+                return found
+        path.pop()
+        state[node] = 2
+        return None
+
+    for node in sorted(graph):
+        if node not in state and (found := visit(node)):
+            return found
+    return None
+
+
+def test_no_module_of_the_package_imports_itself_through_others():
+    """No circle in the package's import graph, lazy imports inside functions included."""
+    sources = {m: s for m, s in modules()}
+    for sub in sorted({p.parent for p in PKG.rglob("*.py")} - {PKG}):
+        sources.update(modules(str(sub.relative_to(PKG))))
+    assert len(sources) == len(list(PKG.rglob("*.py")))
+    graph = package_graph(sources)
+    assert "avs_viz.controller.control" in graph["avs_viz.sim"]  # the graph sees the imports
+    cycle = find_cycle(graph)
+    assert cycle is None, " -> ".join(cycle)
+
+
+def test_the_cycle_finder_catches_a_circle_through_a_lazy_import():
+    sources = {
+        "avs_viz.controller.__init__": '"""the package"""\n',
+        "avs_viz.controller.law": "import numpy as np\n",
+        "avs_viz.controller.control": "from .law import servo_command\nfrom .dynamic_broyden import make\n",
+        "avs_viz.controller.dynamic_broyden": "def f():\n    from .control import servo_command\n",
+    }
+    graph = package_graph(sources)
+    assert graph["avs_viz.controller.control"] == {"avs_viz.controller.law", "avs_viz.controller.dynamic_broyden"}
+    assert find_cycle(graph) == [
+        "avs_viz.controller.control",
+        "avs_viz.controller.dynamic_broyden",
+        "avs_viz.controller.control",
+    ]
+    sources["avs_viz.controller.dynamic_broyden"] = "from .law import servo_command\n"
+    assert find_cycle(package_graph(sources)) is None
+    assert find_cycle({"a": {"a.b"}, "a.b": {"c"}, "c": {"a"}}) == ["a", "a.b", "c", "a"]

@@ -37,7 +37,7 @@ class ControllerConfig:
     mode: str = setting(
         "extended",
         help="conventional AVS, extended AVS (the paper's eq. 29) or the landmark-free dynamic Broyden",
-        choices=MODES,
+        choices=lambda: MODES,  # read when used: a fourth mode adds its name here (controller.modes)
         alias="mode",
         live=True,
     )
@@ -202,6 +202,30 @@ class ControllerConfig:
     )
     ff_shrink: bool = setting(
         False, help="imm: feed the velocity forward weighed by what the filter knows of it, v v^2 / (v^2 + var v)"
+    )
+    # each addition to the published method, switched off by its own setting (controller.<field>)
+    guard: bool = setting(
+        True,
+        help="scale a command faster than u_max of the velocity limits as a whole and stop a joint a margin "
+        "before its limit (false: the published plain joint clamp, each joint clipped on its own)",
+    )
+    ff_accel: bool = setting(
+        True, help="ff_model imm or ca, with drive_id: feed the target's filtered image acceleration forward too"
+    )
+    ff_filter: bool = setting(
+        True,
+        help="extended: feed forward the ff_model filter's estimate of the target's image motion (false: "
+        "the published eq. 29, the last tick's dx'_ro / T unfiltered)",
+    )
+    explore_until_known: bool = setting(
+        True,
+        help="explore on past explore_cycles while the initial Jacobian's relative standard error exceeds "
+        "explore_rel_se (false: exactly explore_cycles cycles)",
+    )
+    vstif_gate: bool = setting(
+        True,
+        help="extended: reject a VSTIF whose self-motion disagrees with the one expected otherwise (the "
+        "Jacobian frozen that tick); false: every VSTIF is used",
     )
 
     def __post_init__(self):

@@ -55,7 +55,7 @@ class Widget:
     @property
     def choices(self) -> tuple:
         """For a dropdown, the allowed values; empty for a number."""
-        return tuple(SCHEMA[self.path].setting.choices)
+        return SCHEMA[self.path].setting.options
 
     @property
     def integer(self) -> bool:
