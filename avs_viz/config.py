@@ -361,7 +361,8 @@ def _plain_value(v):
 
 def canonical(settings: Mapping) -> dict:
     """The canonical form of settings, whose hash keys a study's row: each setting under its
-    alias where it has a plain one (in the alias's unit), else its path; the ones equal to
+    alias where it has a plain one (in the alias's unit; given in another unit, only where the
+    value converts exactly), else its path; the ones equal to
     their default left out, but those whose flag has no default of its own (``unset``: the
     scene or preset decides) kept whenever given; the seed always; sorted by name.
 
@@ -387,8 +388,8 @@ def canonical(settings: Mapping) -> dict:
             continue
         _, vals = field_values(name, value)
         fv = vals[e.name]
-        if e.alias and s.parse is None:
-            cname, cv = e.alias, e.alias_value(fv) if not by_alias else _alias_given(value, e)
+        if e.alias and s.parse is None and (by_alias or _exact_in_alias_unit(fv, e)):
+            cname, cv = e.alias, _alias_given(value, e) if by_alias else e.alias_value(fv)
         else:
             cname, cv = e.path, fv
         if not s.unset and e.path != "run.seed" and fv == e.default:
@@ -398,6 +399,12 @@ def canonical(settings: Mapping) -> dict:
     out = {cname: _plain_value(cv) for cname, cv in given.values()}
     out.setdefault("seed", 0)
     return dict(sorted(out.items()))
+
+
+def _exact_in_alias_unit(fv, e: Entry) -> bool:
+    """Does a field value survive the trip to the alias's unit and back (``1/60`` s as ms does not)?"""
+    a = e.alias_value(fv)
+    return a is fv or not isinstance(a, float) or a * e.setting.alias_scale == fv
 
 
 def _alias_given(value, e: Entry):
