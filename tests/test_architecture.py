@@ -63,7 +63,7 @@ def violations(source: str, module: str, allowed_own: set[str], allowed_third: s
 CONTROLLER_OWN = {"avs_viz.controller", "avs_viz.interface", "avs_viz.config", "avs_viz.errors"}
 CONTROLLER_THIRD = {"numpy", "scipy", "cv2"}
 WORLD_OWN = {"avs_viz.world", "avs_viz.interface", "avs_viz.config", "avs_viz.errors", "avs_viz.tracker"}
-WORLD_THIRD = {"numpy", "scipy", "cv2", "pinocchio", "example_robot_data"}
+WORLD_THIRD = {"numpy", "scipy", "cv2", "pinocchio", "example_robot_data", "mujoco"}
 
 
 @pytest.mark.parametrize("module,source", list(modules("controller")), ids=lambda v: v if "." in str(v)[:40] else "")

@@ -1,0 +1,205 @@
+"""The MuJoCo world: the kinematic world's scene and target, MuJoCo's arm, cameras and truth.
+
+:class:`MujocoWorld` answers the run loop as :class:`~avs_viz.world.world.World` does
+(``step``, ``plant.command``, ``project``, ``true_feature(s)``, ``true_jacobian``,
+``camera_poses``, ``joint_limits``, the target's path and clock), so the project's visions
+(:class:`~avs_viz.world.sensors.GeometricVision` as it is, and
+:class:`~avs_viz.world.mujoco.vision.MujocoRenderVision`) and the run loop can use it.
+
+It is a ``World`` for the layout only: the base class draws the seeded marks, solves the
+start posture, sets the rig on the flange and owns the target's path and clock, its
+occlusions and faulty landmark (the same seed: the same scene). Everything the arm and the
+cameras do is MuJoCo's: the joints move under MuJoCo's dynamics through the velocity loops
+(:mod:`avs_viz.world.mujoco.plant`), poses come from MuJoCo's kinematics (``xpos``,
+``cam_xpos``), projections from MuJoCo's camera model, the image Jacobian from ``mj_jac``.
+The Pinocchio arm the base class built is dropped, so nothing here can read it.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+from ...config import WorldConfig
+from ...errors import ConfigError
+from ...interface import JointLimits
+from ..camera import inv_T, world_to_cam
+from ..world import StepCheck, World
+from .drive import DriveConfig
+from .plant import MujocoPlant, MujocoStep
+from .rig import camera_intrinsics, camera_pose_cv
+from .scene import PARKED, Scene, build_scene
+
+
+class MujocoWorld(World):
+    """Arm, rig, marks and target in MuJoCo: the ground truth of one run in the second world.
+
+    Args:
+        config: the world's settings (as the kinematic world's; the plant's lag and
+            acceleration bound are not used: MuJoCo's dynamics make them; exposure and lens
+            distortion are not modelled and are refused).
+        rng: the layout's random generator (the kinematic world's, for the same scene).
+        dt: the control period [s].
+        latency_ticks: the controller's latency (the true delay when ``plant_delay_s`` is ``None``).
+        drive: the velocity loops and the physics step.
+        texture_seed: seeds the marks' and the wall's textures (the run's seed, as the
+            kinematic renderer's).
+        principal: the cameras' principal point (:mod:`avs_viz.world.mujoco.rig`).
+    """
+
+    def __init__(
+        self,
+        config: WorldConfig,
+        rng: np.random.Generator,
+        dt: float = 1.0 / 30.0,
+        latency_ticks: int = 1,
+        drive: DriveConfig | None = None,
+        texture_seed: int = 0,
+        principal: str = "project",
+    ):
+        if config.exposure_s > 0.0 or config.distortion_k1 != 0.0:
+            raise ConfigError("the MuJoCo world models neither the exposure nor lens distortion: set both to 0")
+        super().__init__(config, rng, dt=dt, latency_ticks=latency_ticks)
+        del self.arm  # the layout's Pinocchio arm: never the truth here
+        self.drive = DriveConfig() if drive is None else drive
+        self.scene: Scene = build_scene(self, self.drive, texture_seed, principal)
+        m = self.model = self.scene.model
+        self.data = mujoco.MjData(m)
+        self._kin = mujoco.MjData(m)  # scratch state for poses at other joint values
+        s = self.scene
+        self.data.qpos[s.qpos_adr] = self.q0
+        mujoco.mj_forward(m, self.data)
+        left, right = (camera_intrinsics(m, i, config.width, config.height) for i in s.camera_ids)
+        if left != right:
+            raise ConfigError("the two MuJoCo cameras have different intrinsics")
+        self.camera = left  # MuJoCo's camera model, read back from the compiled model
+        self._limits = JointLimits(
+            m.jnt_range[self._joint_ids, 0], m.jnt_range[self._joint_ids, 1], s.arm.velocity_limit
+        )
+        self.plant = MujocoPlant(m, self.data, s.qpos_adr, s.dof_adr, self._limits,
+                                 config.plant_config.delay(dt, latency_ticks), s.substeps)  # fmt: skip
+        self.last_plant_step: MujocoStep | None = None
+        self.q = self.data.qpos[s.qpos_adr].copy()
+        self._pose_cache = None
+        self.sync_scene()
+
+    # ------------------------------------------------------------------ state
+    @property
+    def _joint_ids(self) -> np.ndarray:
+        return np.array([self.model.joint(j).id for j in self.scene.arm.joints])
+
+    @property
+    def n_joints(self) -> int:
+        return len(self.scene.arm.joints)
+
+    def joint_limits(self) -> JointLimits:
+        """The URDF's joint limits (as MuJoCo compiled them) and velocity limits."""
+        lim = getattr(self, "_limits", None)
+        if lim is None:  # within the base class's constructor: for its plant, replaced at once
+            return super().joint_limits()
+        return JointLimits(lim.lower.copy(), lim.upper.copy(), lim.velocity.copy())
+
+    @property
+    def physics_dt(self) -> float:
+        """The physics step [s]."""
+        return float(self.model.opt.timestep)
+
+    def _kinematics(self, q: np.ndarray | None) -> mujoco.MjData:
+        """MuJoCo's state with its poses (bodies, cameras) at joints ``q`` (default: now)."""
+        if q is None or np.array_equal(q, self.q):
+            return self.data
+        d = self._kin
+        d.qpos[self.scene.qpos_adr] = q
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_camlight(self.model, d)
+        return d
+
+    def flange_pose(self, q: np.ndarray | None = None) -> np.ndarray:
+        """World pose of the flange body from MuJoCo's kinematics, (4, 4)."""
+        d = self._kinematics(None if q is None else np.asarray(q, dtype=float))
+        T = np.eye(4)
+        T[:3, :3] = d.xmat[self.scene.flange_id].reshape(3, 3)
+        T[:3, 3] = d.xpos[self.scene.flange_id]
+        return T
+
+    def _pose(self, q: np.ndarray | None = None) -> tuple:
+        """``(T_world_rig, (T_world_cam_left, T_world_cam_right), [cw_left; cw_right] (6, 4))``
+        from MuJoCo's flange and camera poses at joints ``q`` (default: now), read-only."""
+        q = self.q if q is None else np.asarray(q, dtype=float)
+        key = q.tobytes()
+        cached = self._pose_cache
+        if cached is not None and cached[0] == key:
+            return cached[1]
+        d = self._kinematics(q)
+        T = self.flange_pose(q) @ self.T_flange_rig
+        poses = tuple(camera_pose_cv(d, i) for i in self.scene.camera_ids)
+        views = np.vstack([world_to_cam(P) for P in poses])
+        for a in (T, *poses, views):
+            a.setflags(write=False)
+        self._pose_cache = (key, (T, poses, views))
+        return self._pose_cache[1]
+
+    def sync_scene(self) -> None:
+        """Move the mocap marks to where the world has them now: the target on its path, the
+        landmarks (a faulty one moves), occluded ones parked out of view."""
+        s, d = self.scene, self.data
+        t_hidden, lm_hidden = self.hidden_masks()
+        d.mocap_pos[s.target_mocap] = PARKED if t_hidden else self.target_position()
+        d.mocap_pos[s.landmark_mocap] = np.where(lm_hidden[:, None], PARKED, self.landmarks)
+        d.mocap_pos[s.calibration_mocap] = self.calibration
+
+    # ------------------------------------------------------------------ stepping
+    def step(self, u: np.ndarray | None = None) -> None:
+        """Advance one control period: MuJoCo's physics under the velocity loops.
+
+        ``u``: a command that moves the arm from now on (queued to take effect now); ``None``:
+        the commands queued with ``plant.command(u, t_image)``. A non-finite command holds the
+        joints, one above a velocity limit is clipped to it, MuJoCo's limit constraints stop a
+        joint at its limit; :attr:`last_step` says what had to be corrected.
+        """
+        if u is not None:
+            self.plant.command(u, self.t - self.plant.delay_s)
+        st = self.plant.advance(self.t, self.dt)
+        self.last_plant_step = st
+        self.last_step = StepCheck(st.finite, st.speed_frac, st.excess_rad)
+        self.exposure_q = None
+        mujoco.mj_kinematics(self.model, self.data)  # mj_step leaves the poses of the step's start
+        mujoco.mj_camlight(self.model, self.data)
+        self.q = st.q
+        self.t += self.dt
+        if self.target_moving:  # the target's clock and the faulty landmark, as the kinematic world's
+            self.path_distance += self.speed_m_s * self.dt
+            self.t_track += self.dt
+            c = self.config
+            if c.moving_landmark is not None and self.t_track > c.moving_landmark_start:
+                moved = (self.t_track - c.moving_landmark_start) * c.moving_landmark_speed_mm_s / 1000.0
+                self.landmarks[c.moving_landmark] = self.landmarks0[c.moving_landmark] + moved * self.lateral
+        self.sync_scene()
+
+    # ------------------------------------------------------------------ truth
+    def true_jacobian(self) -> np.ndarray:
+        """True image Jacobian ``dx_o/dtheta`` with the target held still, (4, n) [px/rad].
+
+        From MuJoCo's ``mj_jac``: the world velocity ``dp`` of a point fixed to the flange at the
+        target ``p``; in camera frame ``dp_c = -R_c^T dp``, and ``u = f x / z + c_x`` gives
+        ``du = f (dx z - x dz) / z^2`` (likewise ``v``).
+        """
+        s = self.scene
+        p = self.target_position()
+        jacp = np.zeros((3, self.model.nv))
+        mujoco.mj_jac(self.model, self.data, jacp, None, p, s.flange_id)
+        dp = jacp[:, s.dof_adr]  # (3, n) [m/rad]
+        f = self.camera.f
+        J = np.zeros((4, self.n_joints))
+        for row, T_wc in zip((0, 2), self._pose()[1]):
+            R_cw = inv_T(T_wc)[:3, :3]
+            x, y, z = R_cw @ (p - T_wc[:3, 3])
+            dpc = -R_cw @ dp  # (3, n)
+            J[row] = f * (dpc[0] * z - x * dpc[2]) / z**2
+            J[row + 1] = f * (dpc[1] * z - y * dpc[2]) / z**2
+        return J
+
+    # ------------------------------------------------------------------ the kinematic renderer's scene
+    def background_plane(self):
+        """The wall (as the kinematic world's; MuJoCo renders it from :mod:`.scene`)."""
+        return super().background_plane()
