@@ -84,6 +84,7 @@ def arm_spec(name: str = "panda") -> tuple[mujoco.MjSpec, ArmInfo]:
         spec = mujoco.MjSpec.from_string(text)
     except ValueError as e:
         raise ConfigError(f"MuJoCo cannot load the {name} URDF: {e}") from e
+    spec.compiler.discardvisual = False  # the URDF's visual elements are gone; the scene's marks are visual geoms
     for eq in list(spec.equalities):  # the mimic between the two fingers
         targets = {eq.name1, eq.name2}
         if targets & set(arm.locked) or not eq.name:

@@ -1,0 +1,83 @@
+"""Render vision in the MuJoCo world: MuJoCo's images, the project's template trackers.
+
+:class:`MujocoRenderVision` offers what :class:`~avs_viz.world.sensors.RenderVision` offers the
+run loop (``measure()``, ``calibration_points()``, ``images``, ``noise_px``) with MuJoCo's
+renderer in place of the project's: the trackers (:mod:`avs_viz.tracker`) start at the marks'
+true positions in the first frame (the operator's selection) and from then on see only
+MuJoCo's pixels. Geometric vision needs nothing new: the project's
+:class:`~avs_viz.world.sensors.GeometricVision` reads :meth:`MujocoWorld.project` as it is.
+MuJoCo renders whole frames (about the cost of the kinematic renderer's search windows), on
+the calling thread: a MuJoCo GL context belongs to one thread.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ...interface import TrackedFeatures
+from ...tracker import StereoFeatureTracker, TrackerConfig
+from ..sensors import _with_noise
+from .render import StereoRenderer
+from .world import MujocoWorld
+
+
+class MujocoRenderVision:
+    """MuJoCo's stereo images and template tracking.
+
+    Args:
+        world: the MuJoCo world.
+        noise_px: Gaussian noise added to each tracked pixel coordinate [px].
+        rng: the vision's random generator (image noise, pixel noise).
+        tracker: the trackers' search radii and scores (default: :class:`TrackerConfig`'s).
+    """
+
+    kind = "render"
+
+    def __init__(
+        self, world: MujocoWorld, noise_px: float, rng: np.random.Generator, tracker: TrackerConfig | None = None
+    ):
+        self.world, self.noise_px, self.rng = world, float(noise_px), rng
+        self.tracker_config = TrackerConfig() if tracker is None else tracker
+        c = world.config
+        self.renderer = StereoRenderer(world.model, world.scene.camera_ids, c.width, c.height, c.image_noise_gray)
+        self.images = self.render()
+        gl, gr = self.images
+        p = world.project()
+        self.left = StereoFeatureTracker(gl, np.vstack([p.target_left[None], p.landmarks_left]), self.tracker_config)
+        self.right = StereoFeatureTracker(gr, np.vstack([p.target_right[None], p.landmarks_right]), self.tracker_config)
+        tc = self.tracker_config
+        self._calib = (tc.near_tracker(tc.calibration_radius), tc.near_tracker(tc.calibration_radius))
+        self._calib[0].init(gl, np.vstack([self.left.uv[1:], p.calibration_left[p.calibration_visible]]))
+        self._calib[1].init(gr, np.vstack([self.right.uv[1:], p.calibration_right[p.calibration_visible]]))
+
+    def render(self, rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Both grey images at the current state, their noise drawn from ``rng`` (default the vision's own)."""
+        self.world.sync_scene()
+        return self.renderer.gray(self.world.data, self.rng if rng is None else rng)
+
+    def calibration_points(self, rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Landmarks and calibration marks found in both images of a fresh frame, (K, 2) each
+        [px], with the pixel noise (as :meth:`RenderVision.calibration_points`)."""
+        rng = self.rng if rng is None else rng
+        gl, gr = self.render(rng)
+        rl, rr = self._calib[0].track(gl), self._calib[1].track(gr)
+        ok = rl.ok & rr.ok
+        return _with_noise(rl.uv[ok], self.noise_px, rng), _with_noise(rr.uv[ok], self.noise_px, rng)
+
+    def measure(self) -> TrackedFeatures:
+        """Render and track both images (the target first, then the landmarks)."""
+        gl, gr = self.images = self.render()
+        uv_l, ok_l = self.left.track(gl)
+        uv_r, ok_r = self.right.track(gr)
+        uv_l, uv_r = _with_noise(uv_l, self.noise_px, self.rng), _with_noise(uv_r, self.noise_px, self.rng)
+        return TrackedFeatures(
+            uv_l[0].copy(),
+            uv_r[0].copy(),
+            bool(ok_l[0] and ok_r[0]),
+            uv_l[1:].copy(),
+            uv_r[1:].copy(),
+            (ok_l[1:] & ok_r[1:]).copy(),
+        )
+
+    def close(self) -> None:
+        self.renderer.close()
