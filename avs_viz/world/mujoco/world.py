@@ -67,8 +67,6 @@ class MujocoWorld(World):
         self.data = mujoco.MjData(m)
         self._kin = mujoco.MjData(m)  # scratch state for poses at other joint values
         s = self.scene
-        self.data.qpos[s.qpos_adr] = self.q0
-        mujoco.mj_forward(m, self.data)
         left, right = (camera_intrinsics(m, i, config.width, config.height) for i in s.camera_ids)
         if left != right:
             raise ConfigError("the two MuJoCo cameras have different intrinsics")
@@ -79,8 +77,7 @@ class MujocoWorld(World):
         self.plant = MujocoPlant(m, self.data, s.qpos_adr, s.dof_adr, self._limits,
                                  config.plant_config.delay(dt, latency_ticks), s.substeps)  # fmt: skip
         self.last_plant_step: MujocoStep | None = None
-        self.q = self.data.qpos[s.qpos_adr].copy()
-        self._pose_cache = None
+        self.place_arm(self.q0)
         self.sync_scene()
 
     # ------------------------------------------------------------------ state
@@ -138,6 +135,16 @@ class MujocoWorld(World):
             a.setflags(write=False)
         self._pose_cache = (key, (T, poses, views))
         return self._pose_cache[1]
+
+    def place_arm(self, q: np.ndarray) -> None:
+        """Put the arm at joints ``q`` (n,) [rad], at rest (set-up, tests and benches; a run
+        moves it only through :meth:`step`)."""
+        d, s = self.data, self.scene
+        d.qpos[s.qpos_adr] = q
+        d.qvel[:] = 0.0
+        mujoco.mj_forward(self.model, d)
+        self.q = d.qpos[s.qpos_adr].copy()
+        self._pose_cache = None
 
     def sync_scene(self) -> None:
         """Move the mocap marks to where the world has them now: the target on its path, the

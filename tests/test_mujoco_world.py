@@ -1,0 +1,199 @@
+"""The MuJoCo world against the kinematic one: same scene, same poses, marks where projected.
+
+Truth first: MuJoCo's flange and camera poses equal Pinocchio's for the same joints; MuJoCo's
+projections and image Jacobian equal the kinematic world's (the same intrinsics) and finite
+differences of MuJoCo's own kinematics; a mark MuJoCo renders is found where MuJoCo's camera
+projects it (which catches a vertical flip and a half-pixel shift). Then the plant: the delay
+queue's timing and a still arm under a held zero command. Timing is in
+``bench/mujoco_bench.py``, never asserted here.
+"""
+
+import ast
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import avs_viz.world.mujoco  # noqa: F401  (picks the offscreen GL backend before MuJoCo is imported)
+
+pytest.importorskip("mujoco")
+
+from avs_viz.config import WorldConfig  # noqa: E402
+from avs_viz.errors import ConfigError  # noqa: E402
+from avs_viz.tracker import TrackerConfig  # noqa: E402
+from avs_viz.world.mujoco.render import StereoRenderer  # noqa: E402
+from avs_viz.world.mujoco.world import MujocoWorld  # noqa: E402
+from avs_viz.world.render import SceneRenderer  # noqa: E402
+from avs_viz.world.world import World  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def pair(arm="panda", seed=0, **cfg):
+    """The kinematic world and the MuJoCo world of one configuration and seed."""
+    c = WorldConfig(arm=arm, **cfg)
+    return World(c, np.random.default_rng(seed)), MujocoWorld(c, np.random.default_rng(seed))
+
+
+@pytest.fixture(scope="module")
+def panda():
+    return pair("panda")
+
+
+def postures(world, count, seed):
+    lim = world.joint_limits()
+    rng = np.random.default_rng(seed)
+    margin = 0.05 * (lim.upper - lim.lower)
+    return [rng.uniform(lim.lower + margin, lim.upper - margin) for _ in range(count)]
+
+
+def rotation_error(Ra, Rb) -> float:
+    """The angle [rad] of ``Ra^T Rb``."""
+    c = (np.trace(Ra.T @ Rb) - 1.0) / 2.0
+    return float(np.arccos(np.clip(c, -1.0, 1.0)))
+
+
+@pytest.mark.parametrize("arm", ["panda", "ur5"])
+def test_flange_and_camera_poses_equal_pinocchio(arm):
+    w, mw = pair(arm)
+    assert np.array_equal(mw.joint_limits().lower, w.joint_limits().lower)
+    assert np.array_equal(mw.joint_limits().upper, w.joint_limits().upper)
+    for q in postures(w, 6, seed=1) + [w.q0]:
+        T_pin, T_mj = w.arm.fk(q), mw.flange_pose(q)
+        assert np.abs(T_pin[:3, 3] - T_mj[:3, 3]).max() < 1e-6
+        assert rotation_error(T_pin[:3, :3], T_mj[:3, :3]) < 1e-6
+        for Tp, Tm in zip(w._pose(q)[1], mw._pose(q)[1]):
+            assert np.abs(Tp[:3, 3] - Tm[:3, 3]).max() < 1e-6
+            assert rotation_error(Tp[:3, :3], Tm[:3, :3]) < 1e-6
+
+
+def test_the_same_seed_gives_the_same_scene(panda):
+    w, mw = panda
+    assert np.array_equal(mw.q0, w.q0) and np.array_equal(mw.q, w.q0)
+    assert np.array_equal(mw.landmarks, w.landmarks) and np.array_equal(mw.calibration, w.calibration)
+    s = mw.scene
+    assert np.allclose(mw.data.mocap_pos[s.landmark_mocap], w.landmarks, atol=0, rtol=0)
+    assert np.array_equal(mw.data.mocap_pos[s.target_mocap], w.target_position())
+    # MuJoCo's cameras have the project's intrinsics: a point projects to the same pixel in both worlds
+    assert (mw.camera.f, mw.camera._fcc[1], mw.camera._fcc[2]) == pytest.approx((324.0, 320.0, 240.0), abs=1e-9)
+    for q in postures(w, 3, seed=2):
+        pts = np.vstack([w.landmarks, w.calibration])
+        assert np.abs(mw.true_features(pts, q) - w.true_features(pts, q)).max() < 1e-6
+
+
+def test_the_target_moves_along_the_kinematic_worlds_path():
+    w, mw = pair(path="circle", speed_mm_s=600.0, seed=4)
+    w.target_moving = mw.target_moving = True
+    for _ in range(20):
+        w.step(np.zeros(7))
+        mw.step(np.zeros(7))
+        assert np.array_equal(mw.target_position(), w.target_position())
+        assert np.array_equal(mw.data.mocap_pos[mw.scene.target_mocap], w.target_position())
+
+
+def test_true_jacobian_is_the_derivative_of_mujocos_projection(panda):
+    w, mw = panda
+    J = mw.true_jacobian()
+    q, p, h = mw.q.copy(), mw.target_position(), 1e-6
+    fd = np.column_stack(
+        [(mw.true_feature(q + h * e, p) - mw.true_feature(q - h * e, p)) / (2 * h) for e in np.eye(mw.n_joints)]
+    )
+    assert np.abs(J - fd).max() < 1e-4 * np.abs(J).max()
+    assert np.abs(J - w.true_jacobian()).max() < 1e-6 * np.abs(J).max()
+
+
+@pytest.mark.parametrize("principal", ["project", "centre"])
+def test_a_rendered_mark_is_tracked_at_its_projection(principal):
+    """Templates cut from the kinematic renderer's image (marks at PinholeCamera's projections)
+    find the same marks in MuJoCo's image at MuJoCo's projections (the project's tracker, its
+    near search): a flip, a swapped camera or a half-pixel shift of the principal point would
+    move them by 0.5 px or more. Each view's 13 marks, the start posture and three others."""
+    c = WorldConfig()
+    w = World(c, np.random.default_rng(0))
+    mw = MujocoWorld(c, np.random.default_rng(0), principal=principal)
+    if principal == "centre":
+        assert (mw.camera._fcc[1], mw.camera._fcc[2]) == pytest.approx((319.5, 239.5), abs=1e-6)
+    kin = SceneRenderer(w.camera, w.background_plane(), seed=0, image_noise_gray=0.0, gray=True)
+    mj = StereoRenderer(mw.model, mw.scene.camera_ids, c.width, c.height)
+    markers = w.scene_markers(w.static_markers())
+    errors = []
+    for q in [w.q0] + [w.q0 + d for d in np.random.default_rng(5).normal(0.0, 0.02, (3, 7))]:
+        w.q = q
+        mw.place_arm(q)
+        images_mj = mj.gray(mw.data)
+        for side, T_wc, img in zip((0, 1), w.camera_poses(), images_mj):
+            img_kin = kin.render(T_wc, markers)
+            pk, pm = w.project(q), mw.project(q)
+            uv_k = np.vstack([[pk.target_left, pk.target_right][side], [pk.landmarks_left, pk.landmarks_right][side]])
+            uv_m = np.vstack([[pm.target_left, pm.target_right][side], [pm.landmarks_left, pm.landmarks_right][side]])
+            tracker = TrackerConfig().near_tracker(8)
+            tracker.init(img_kin, uv_k)
+            res = tracker.track(img, uv_m)
+            assert res.ok.all()
+            errors.append(res.uv - uv_m)
+    e = np.concatenate(errors)  # (marks x views, 2) [px]
+    # measured (104 marks): bias below 0.01 px per axis, median 0.04 px, the worst 0.21 / 0.33 px
+    # (project / centre: MuJoCo samples its textures without the kinematic renderer's pre-blur)
+    assert np.abs(e.mean(axis=0)).max() < 0.03  # no bias: the conventions agree
+    assert np.median(np.hypot(*e.T)) < 0.1
+    assert np.hypot(*e.T).max() < 0.5
+    mj.close()
+
+
+def test_a_command_takes_effect_the_delay_after_its_image():
+    c = WorldConfig(plant_delay_s=0.05)
+    mw = MujocoWorld(c, np.random.default_rng(0))
+    u = np.zeros(7)
+    u[0] = 0.2
+    assert mw.plant.command(u, 0.0) == pytest.approx(0.05)
+    mw.step()  # [0, 33.3 ms]: the command is not in force yet
+    assert np.array_equal(mw.q, mw.q0) and mw.plant.pending == 1
+    mw.step()  # [33.3, 66.7 ms]: in force from 50 ms, a first-order lag of about 7 ms
+    moved = mw.q[0] - mw.q0[0]
+    T = 1.0 / 30.0 * 2 - 0.05
+    tau = 0.0072
+    assert moved == pytest.approx(0.2 * (T - tau * (1 - np.exp(-T / tau))), rel=0.1)
+    assert mw.plant.pending == 0 and mw.last_plant_step.switches == 1
+
+
+def test_a_held_zero_command_keeps_the_arm_still():
+    """Gravity compensated through the actuators: 2 s of zero velocity command, from the start
+    posture and from others, moves no joint by more than 1e-6 rad."""
+    w, mw = pair()
+    for q in [mw.q0] + postures(mw, 2, seed=7):
+        mw.place_arm(q)
+        for _ in range(60):
+            mw.step(np.zeros(7))
+        assert np.abs(mw.q - q).max() < 1e-6
+
+
+def test_bad_commands_hold_the_joints_and_are_reported():
+    _, mw = pair()
+    mw.step(np.full(7, np.nan))
+    assert not mw.last_step.finite and np.abs(mw.q - mw.q0).max() < 1e-9
+    mw.step(np.full(7, 10.0))
+    assert mw.last_step.speed_frac == pytest.approx(10.0 / 2.175)
+    assert np.all(np.abs(mw.plant.u_active) <= mw.joint_limits().velocity)
+
+
+def test_unmodelled_settings_are_refused():
+    with pytest.raises(ConfigError):
+        MujocoWorld(WorldConfig(exposure_s=0.01), np.random.default_rng(0))
+    with pytest.raises(ConfigError):
+        MujocoWorld(WorldConfig(distortion_k1=0.1), np.random.default_rng(0))
+
+
+def test_mujoco_is_imported_by_its_package_alone():
+    """Nothing outside ``avs_viz/world/mujoco`` imports MuJoCo, and importing the package does not."""
+    for f in (ROOT / "avs_viz").rglob("*.py"):
+        if "mujoco" in f.relative_to(ROOT / "avs_viz").parts[:-1]:
+            continue
+        for node in ast.walk(ast.parse(f.read_text())):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else []
+            if isinstance(node, ast.ImportFrom) and node.level == 0:
+                names = [node.module or ""]
+            assert not any(n.split(".")[0] == "mujoco" for n in names), f
+    code = "import sys, avs_viz, avs_viz.sim, avs_viz.world.mujoco; assert 'mujoco' not in sys.modules"
+    subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True)
