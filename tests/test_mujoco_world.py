@@ -197,3 +197,23 @@ def test_mujoco_is_imported_by_its_package_alone():
             assert not any(n.split(".")[0] == "mujoco" for n in names), f
     code = "import sys, avs_viz, avs_viz.sim, avs_viz.world.mujoco; assert 'mujoco' not in sys.modules"
     subprocess.run([sys.executable, "-c", code], cwd=ROOT, check=True)
+
+
+def test_the_images_show_the_target_where_it_is_now():
+    """After a tick the rendered target is at its projection now, not a tick behind (MuJoCo's
+    poses follow ``mocap_pos`` only at ``mj_kinematics``): at 600 mm/s a tick is 4 px."""
+    from avs_viz.world.mujoco.vision import MujocoRenderVision
+
+    c = WorldConfig(speed_mm_s=600.0, image_noise_gray=0.0)
+    mw = MujocoWorld(c, np.random.default_rng(0))
+    vision = MujocoRenderVision(mw, 0.0, np.random.default_rng(1))
+    mw.target_moving = True
+    for _ in range(6):
+        mw.step(np.zeros(7))
+        m = vision.measure()
+        p = mw.project(calibration=False)
+        assert m.target_ok
+        assert np.abs(np.concatenate([m.target_left - p.target_left, m.target_right - p.target_right])).max() < 0.3
+        g = mw.model.body("target").id
+        assert np.array_equal(mw.data.xpos[g], mw.target_position())
+    vision.close()

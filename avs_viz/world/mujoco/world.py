@@ -147,13 +147,17 @@ class MujocoWorld(World):
         self._pose_cache = None
 
     def sync_scene(self) -> None:
-        """Move the mocap marks to where the world has them now: the target on its path, the
-        landmarks (a faulty one moves), occluded ones parked out of view."""
+        """Move the mocap marks to where the world has them now (the target on its path, the
+        landmarks (a faulty one moves), occluded ones parked out of view) and bring MuJoCo's
+        poses up to date (``mj_kinematics``, ``mj_camlight``: about 10 us)."""
         s, d = self.scene, self.data
         t_hidden, lm_hidden = self.hidden_masks()
         d.mocap_pos[s.target_mocap] = PARKED if t_hidden else self.target_position()
         d.mocap_pos[s.landmark_mocap] = np.where(lm_hidden[:, None], PARKED, self.landmarks)
         d.mocap_pos[s.calibration_mocap] = self.calibration
+        # the bodies' and cameras' poses (what the renderer draws) follow qpos and mocap_pos only here
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_camlight(self.model, d)
 
     # ------------------------------------------------------------------ stepping
     def step(self, u: np.ndarray | None = None) -> None:
@@ -170,8 +174,6 @@ class MujocoWorld(World):
         self.last_plant_step = st
         self.last_step = StepCheck(st.finite, st.speed_frac, st.excess_rad)
         self.exposure_q = None
-        mujoco.mj_kinematics(self.model, self.data)  # mj_step leaves the poses of the step's start
-        mujoco.mj_camlight(self.model, self.data)
         self.q = st.q
         self.t += self.dt
         if self.target_moving:  # the target's clock and the faulty landmark, as the kinematic world's
@@ -181,7 +183,7 @@ class MujocoWorld(World):
             if c.moving_landmark is not None and self.t_track > c.moving_landmark_start:
                 moved = (self.t_track - c.moving_landmark_start) * c.moving_landmark_speed_mm_s / 1000.0
                 self.landmarks[c.moving_landmark] = self.landmarks0[c.moving_landmark] + moved * self.lateral
-        self.sync_scene()
+        self.sync_scene()  # mj_step leaves the poses of its last step's start: recomputed there
 
     # ------------------------------------------------------------------ truth
     def true_jacobian(self) -> np.ndarray:
