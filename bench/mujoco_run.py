@@ -46,7 +46,7 @@ def mujoco_simulation(run: RunConfig, **world_kw) -> Simulation:
     )
     noise = rc.world.pixel_noise
     if rc.world.vision == "render":
-        vision = MujocoRenderVision(world, noise, np.random.default_rng(seeds[1]))
+        vision = MujocoRenderVision(world, noise, np.random.default_rng(seeds[1]), seed=rc.seed)
     else:
         vision = GeometricVision(world, noise, np.random.default_rng(seeds[1]))
     sim.world, sim.vision = world, vision

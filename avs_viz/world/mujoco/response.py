@@ -23,7 +23,7 @@ class StepResponse:
         joint: the joint's index (0-based, base to flange).
         amplitude: the step [rad/s].
         rise63_s: time to 63 % of the step [s].
-        overshoot: ``max w / amplitude - 1`` (0: none).
+        overshoot: ``max w / amplitude - 1``, 0 when ``w`` never passes the command.
         final: ``w / amplitude`` at the end of the run.
         coupling: ``max |w_k| / amplitude`` over the other joints ``k``.
         peak_torque: the largest torque the actuator applied to the joint [N m], gravity
@@ -72,7 +72,7 @@ def step_response(
         joint,
         float(amplitude),
         rise,
-        float(r.max() - 1.0),
+        max(0.0, float(r.max() - 1.0)),
         float(r[-1]),
         float(np.abs(others).max() / abs(amplitude)),
         torque,

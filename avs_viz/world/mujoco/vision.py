@@ -29,17 +29,25 @@ class MujocoRenderVision:
         noise_px: Gaussian noise added to each tracked pixel coordinate [px].
         rng: the vision's random generator (image noise, pixel noise).
         tracker: the trackers' search radii and scores (default: :class:`TrackerConfig`'s).
+        seed: seeds the sensor noise bank (the run's seed, as the kinematic renderer's).
     """
 
     kind = "render"
 
     def __init__(
-        self, world: MujocoWorld, noise_px: float, rng: np.random.Generator, tracker: TrackerConfig | None = None
+        self,
+        world: MujocoWorld,
+        noise_px: float,
+        rng: np.random.Generator,
+        tracker: TrackerConfig | None = None,
+        seed: int = 0,
     ):
         self.world, self.noise_px, self.rng = world, float(noise_px), rng
         self.tracker_config = TrackerConfig() if tracker is None else tracker
         c = world.config
-        self.renderer = StereoRenderer(world.model, world.scene.camera_ids, c.width, c.height, c.image_noise_gray)
+        self.renderer = StereoRenderer(
+            world.model, world.scene.camera_ids, c.width, c.height, c.image_noise_gray, seed=seed
+        )
         self.images = self.render()
         gl, gr = self.images
         p = world.project()
