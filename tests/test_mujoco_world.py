@@ -214,6 +214,6 @@ def test_the_images_show_the_target_where_it_is_now():
         p = mw.project(calibration=False)
         assert m.target_ok
         assert np.abs(np.concatenate([m.target_left - p.target_left, m.target_right - p.target_right])).max() < 0.3
-        g = mw.model.body("target").id
+        g = mw.model.body("target_000").id
         assert np.array_equal(mw.data.xpos[g], mw.target_position())
     vision.close()

@@ -2,10 +2,11 @@
 
 Each is a flat mesh of two triangles with its own texture coordinates, so the texture lies on
 the square exactly as the project's renderer warps it (:mod:`avs_viz.world.render`): texture
-column 0 along the square's left edge and row 0 along its top edge as seen from the front
-(``right = up x normal``, the texture's y along ``-up``), the texture's centre at the square's
-centre. The textures are the project's own: :class:`~avs_viz.world.render.MarkerTextures` for
-the marks and :func:`~avs_viz.world.render.clutter_texture` for the wall, BGR turned to RGB.
+column 0 along the square's left edge and row 0 along its top edge as seen from the front,
+the texture's centre at the square's centre. The axes are the kinematic world's marks' own
+(``Marker.right_axis``, ``down_axis``); the textures are the project's own:
+:class:`~avs_viz.world.render.MarkerTextures` for the marks and
+:func:`~avs_viz.world.render.clutter_texture` for the wall, BGR turned to RGB.
 """
 
 from __future__ import annotations
@@ -14,17 +15,16 @@ import cv2
 import mujoco
 import numpy as np
 
-from ..render import _plane_axes
-
 #: texture size of a mark [px] (MuJoCo builds the mipmaps)
 MARK_TEXTURE_PX = 128
 
 
-def plane_rotation(normal: np.ndarray, up: np.ndarray | None) -> np.ndarray:
-    """Rotation (3, 3) whose columns are a square's right, up and normal directions (world)."""
-    n = np.asarray(normal, dtype=float) / np.linalg.norm(normal)
-    r, d = _plane_axes(n, up)
-    return np.column_stack([r, -d, n])
+def plane_rotation(plane) -> np.ndarray:
+    """Rotation (3, 3) whose columns are a square's right, up and normal directions (world), from
+    a kinematic :class:`~avs_viz.world.render.Marker` or :class:`~avs_viz.world.render.BackgroundPlane`
+    (their texture axes ``right_axis`` and ``down_axis``, so the texture lies as the kinematic
+    renderer draws it)."""
+    return np.column_stack([plane.right_axis, -np.asarray(plane.down_axis), plane.normal])
 
 
 def add_texture(spec: mujoco.MjSpec, name: str, bgr: np.ndarray, emission: float, lit: float) -> str:

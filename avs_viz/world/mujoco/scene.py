@@ -100,33 +100,28 @@ def build_scene(
     add_stereo_cameras(spec.body(info.flange), layout.T_flange_rig, layout.rig, principal)
 
     textures = MarkerTextures(seed=texture_seed)
-    size = {"landmark": c.marker_size, "calibration": c.marker_size, "target": c.target_size}
-    for kind, s in size.items():
-        add_square_mesh(spec, f"{kind}_square", s, s)
-    marks = []
-    for kind, pts in (("landmark", layout.landmarks), ("calibration", layout.calibration)):
-        for i, p in enumerate(pts):
-            name = f"{kind}_{i:03d}"
-            add_texture(spec, name, mark_texture(textures.master(kind, i)), EMISSION, 1.0)
-            R = plane_rotation(p0 - p, layout.up)
-            marks.append(add_square(spec.worldbody, name, f"{kind}_square", name, p, R, mocap=True))
-    add_texture(spec, "target_000", mark_texture(textures.master("target", 0)), EMISSION, 1.0)
-    target = add_square(
-        spec.worldbody, "target", "target_square", "target_000", layout.target_position(),
-        plane_rotation(-layout.forward, layout.up), mocap=True,
-    )  # fmt: skip
+    target = layout.target_marker()
+    landmarks = [m for m in layout.static_markers() if m.kind == "landmark"]
+    calibration = [m for m in layout.static_markers() if m.kind == "calibration"]
+    for kind, size in (("landmark", c.marker_size), ("calibration", c.marker_size), ("target", target.size)):
+        add_square_mesh(spec, f"{kind}_square", size, size)
+    bodies = []
+    for m in landmarks + calibration + [target]:
+        name = f"{m.kind}_{m.index:03d}"
+        add_texture(spec, name, mark_texture(textures.master(m.kind, m.index)), EMISSION, 1.0)
+        bodies.append(add_square(spec.worldbody, name, f"{m.kind}_square", name, m.center, plane_rotation(m), True))
 
     wall = layout.background_plane()
     add_texture(spec, "wall", clutter_texture(2048, 1536, texture_seed)[0], EMISSION, 1.0)
     add_square_mesh(spec, "wall_square", wall.width, wall.height)
-    add_square(spec.worldbody, "wall", "wall_square", "wall", wall.point, plane_rotation(wall.normal, wall.up), False)
+    add_square(spec.worldbody, "wall", "wall_square", "wall", wall.point, plane_rotation(wall), False)
 
     model = spec.compile()
     joint_ids = np.array([model.joint(j).id for j in info.joints])
     kv = set_gains(model, layout.q0, joint_ids, drive.tau_s)
     body_mocap = model.body_mocapid
-    L, C = len(layout.landmarks), len(layout.calibration)
-    mocap = [int(body_mocap[model.body(b.name).id]) for b in marks]
+    L, C = len(landmarks), len(calibration)
+    mocap = [int(body_mocap[model.body(b.name).id]) for b in bodies]
     return Scene(
         model=model,
         arm=info,
@@ -136,7 +131,7 @@ def build_scene(
         camera_ids=(model.camera("left").id, model.camera("right").id),
         landmark_mocap=np.array(mocap[:L], dtype=int),
         calibration_mocap=np.array(mocap[L : L + C], dtype=int),
-        target_mocap=int(body_mocap[model.body(target.name).id]),
+        target_mocap=mocap[-1],
         kv=kv,
         substeps=n_sub,
     )
