@@ -93,14 +93,30 @@ def test_the_target_moves_along_the_kinematic_worlds_path():
         assert np.array_equal(mw.data.mocap_pos[mw.scene.target_mocap], w.target_position())
 
 
+def fd_jacobian(mw, h=1e-6):
+    q, p = mw.q.copy(), mw.target_position()
+    return np.column_stack(
+        [(mw.true_feature(q + h * e, p) - mw.true_feature(q - h * e, p)) / (2 * h) for e in np.eye(mw.n_joints)]
+    )
+
+
 def test_true_jacobian_is_the_derivative_of_mujocos_projection(panda):
     w, mw = panda
     J = mw.true_jacobian()
-    q, p, h = mw.q.copy(), mw.target_position(), 1e-6
-    fd = np.column_stack(
-        [(mw.true_feature(q + h * e, p) - mw.true_feature(q - h * e, p)) / (2 * h) for e in np.eye(mw.n_joints)]
-    )
-    assert np.abs(J - fd).max() < 1e-4 * np.abs(J).max()
+    assert np.abs(J - fd_jacobian(mw)).max() < 1e-5 * np.abs(J).max()
+    assert np.abs(J - w.true_jacobian()).max() < 1e-6 * np.abs(J).max()
+
+
+def test_true_jacobian_after_the_arm_moved():
+    """After physics steps, the Jacobian is the one of the joints now (``mj_jac`` reads the joint
+    axes ``mj_comPos`` computes; left stale, the step's start gave 1.3e-3 relative error)."""
+    w, mw = pair()
+    for _ in range(5):
+        mw.step(np.full(7, 0.5))
+        w.step(np.full(7, 0.5))
+    J = mw.true_jacobian()
+    assert np.abs(J - fd_jacobian(mw)).max() < 1e-5 * np.abs(J).max()
+    w.q = mw.q.copy()
     assert np.abs(J - w.true_jacobian()).max() < 1e-6 * np.abs(J).max()
 
 

@@ -149,14 +149,16 @@ class MujocoWorld(World):
     def sync_scene(self) -> None:
         """Move the mocap marks to where the world has them now (the target on its path, the
         landmarks (a faulty one moves), occluded ones parked out of view) and bring MuJoCo's
-        poses up to date (``mj_kinematics``, ``mj_camlight``: about 10 us)."""
+        poses up to date (``mj_kinematics``, ``mj_comPos``, ``mj_camlight``: about 10 us)."""
         s, d = self.scene, self.data
         t_hidden, lm_hidden = self.hidden_masks()
         d.mocap_pos[s.target_mocap] = PARKED if t_hidden else self.target_position()
         d.mocap_pos[s.landmark_mocap] = np.where(lm_hidden[:, None], PARKED, self.landmarks)
         d.mocap_pos[s.calibration_mocap] = self.calibration
-        # the bodies' and cameras' poses (what the renderer draws) follow qpos and mocap_pos only here
+        # the bodies' and cameras' poses (what the renderer draws) follow qpos and mocap_pos only
+        # here, and the joint axes mj_jac reads (cdof) at mj_comPos
         mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_comPos(self.model, d)
         mujoco.mj_camlight(self.model, d)
 
     # ------------------------------------------------------------------ stepping
