@@ -136,8 +136,7 @@ def test_a_rendered_mark_is_tracked_at_its_projection(principal):
     markers = w.scene_markers(w.static_markers())
     errors = []
     for q in [w.q0] + [w.q0 + d for d in np.random.default_rng(5).normal(0.0, 0.02, (3, 7))]:
-        w.q = q
-        mw.place_arm(q)
+        w.q = mw.q = q  # MujocoWorld.q's setter places the arm there, at rest
         images_mj = mj.gray(mw.data)
         for side, T_wc, img in zip((0, 1), w.camera_poses(), images_mj):
             img_kin = kin.render(T_wc, markers)

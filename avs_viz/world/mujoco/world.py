@@ -82,6 +82,19 @@ class MujocoWorld(World):
 
     # ------------------------------------------------------------------ state
     @property
+    def q(self) -> np.ndarray:
+        """The joints now, (n,) [rad] (a copy). Setting it puts the arm there at rest
+        (:meth:`place_arm`), as setting the kinematic world's ``q`` moves its arm."""
+        return self._q.copy()
+
+    @q.setter
+    def q(self, value: np.ndarray) -> None:
+        if "scene" in self.__dict__:
+            self.place_arm(value)
+        else:  # the base class's constructor: its start posture, placed once the scene exists
+            self._q = np.array(value, dtype=float)
+
+    @property
     def _joint_ids(self) -> np.ndarray:
         return np.array([self.model.joint(j).id for j in self.scene.arm.joints])
 
@@ -103,7 +116,7 @@ class MujocoWorld(World):
 
     def _kinematics(self, q: np.ndarray | None) -> mujoco.MjData:
         """MuJoCo's state with its poses (bodies, cameras) at joints ``q`` (default: now)."""
-        if q is None or np.array_equal(q, self.q):
+        if q is None or np.array_equal(q, self._q):
             return self.data
         d = self._kin
         d.qpos[self.scene.qpos_adr] = q
@@ -122,7 +135,7 @@ class MujocoWorld(World):
     def _pose(self, q: np.ndarray | None = None) -> tuple:
         """``(T_world_rig, (T_world_cam_left, T_world_cam_right), [cw_left; cw_right] (6, 4))``
         from MuJoCo's flange and camera poses at joints ``q`` (default: now), read-only."""
-        q = self.q if q is None else np.asarray(q, dtype=float)
+        q = self._q if q is None else np.asarray(q, dtype=float)
         key = q.tobytes()
         cached = self._pose_cache
         if cached is not None and cached[0] == key:
@@ -143,7 +156,7 @@ class MujocoWorld(World):
         d.qpos[s.qpos_adr] = q
         d.qvel[:] = 0.0
         mujoco.mj_forward(self.model, d)
-        self.q = d.qpos[s.qpos_adr].copy()
+        self._q = d.qpos[s.qpos_adr].copy()
         self._pose_cache = None
 
     def sync_scene(self) -> None:
@@ -176,7 +189,7 @@ class MujocoWorld(World):
         self.last_plant_step = st
         self.last_step = StepCheck(st.finite, st.speed_frac, st.excess_rad)
         self.exposure_q = None
-        self.q = st.q
+        self._q = st.q
         self.t += self.dt
         if self.target_moving:  # the target's clock and the faulty landmark, as the kinematic world's
             self.path_distance += self.speed_m_s * self.dt
