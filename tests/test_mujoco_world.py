@@ -232,3 +232,23 @@ def test_the_images_show_the_target_where_it_is_now():
         g = mw.model.body("target_000").id
         assert np.array_equal(mw.data.xpos[g], mw.target_position())
     vision.close()
+
+
+def test_occluded_marks_leave_the_images_and_a_faulty_landmark_moves():
+    c = WorldConfig(occlusions=(("target", 0, 0.01, 0.5), ("landmark", 2, 0.01, 0.5)), moving_landmark=4,
+                    moving_landmark_start=0.0, image_noise_gray=0.0)  # fmt: skip
+    mw = MujocoWorld(c, np.random.default_rng(0))
+    s = mw.scene
+    renderer = StereoRenderer(mw.model, s.camera_ids, c.width, c.height)
+    before = renderer.gray(mw.data)[0]
+    mw.target_moving = True
+    mw.step(np.zeros(7))  # tracking time 1/30 s: the target and landmark 2 hidden, landmark 4 moving
+    after = renderer.gray(mw.data)[0]
+    p = mw.project(calibration=False)
+    for uv in (p.target_left, p.landmarks_left[2]):
+        u, v = np.round(uv).astype(int)
+        patch = (slice(v - 4, v + 5), slice(u - 4, u + 5))
+        assert np.abs(after[patch].astype(int) - before[patch]).mean() > 20  # the mark is gone: wall behind
+    assert np.array_equal(mw.data.xpos[mw.model.body("landmark_004").id], mw.landmarks[4])
+    assert not np.array_equal(mw.landmarks[4], mw.landmarks0[4])
+    renderer.close()
