@@ -2,7 +2,7 @@
 
 The step response is measured again on the compiled model and compared with the table the
 docs give (rise within 0.1 ms, overshoot within 0.5 percentage points, final within 0.002,
-coupling within 0.01), and every joint's rise lies within a real arm's velocity interface
+coupling within 0.01, peak torque within 0.2 N m), and every joint's rise lies within a real arm's velocity interface
 (1.6-16 ms, docs/hardware.md).
 """
 
@@ -41,13 +41,14 @@ def test_the_step_response_is_what_the_docs_say(arm):
     w = MujocoWorld(WorldConfig(arm=arm), np.random.default_rng(0))
     s = w.scene
     assert len(table) == w.n_joints
-    for j, (kv, rise_ms, overshoot_pc, final, coupling, _torque) in enumerate(table):
+    for j, (kv, rise_ms, overshoot_pc, final, coupling, torque) in enumerate(table):
         r = step_response(w.model, s.qpos_adr, s.dof_adr, w.q0, j, 0.2, 0.1)
         assert s.kv[j] == pytest.approx(kv, abs=0.05)
         assert r.rise63_s * 1e3 == pytest.approx(rise_ms, abs=0.1)
         assert r.overshoot * 100 == pytest.approx(overshoot_pc, abs=0.5)
         assert r.final == pytest.approx(final, abs=0.002)
         assert r.coupling == pytest.approx(coupling, abs=0.01)
+        assert r.peak_torque == pytest.approx(torque, abs=0.2)
         assert 1.6e-3 <= r.rise63_s <= 16e-3
 
 
