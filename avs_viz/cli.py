@@ -39,6 +39,13 @@ def _number(kind, inf_ok: bool = False):
     return parse
 
 
+def _truth(text: str) -> bool:
+    low = text.strip().lower()
+    if low not in ("true", "false"):
+        raise argparse.ArgumentTypeError(f"{text!r} is not true or false")
+    return low == "true"
+
+
 def _default_words(e: Entry) -> str:
     s = e.setting
     d = e.alias_value(e.default)
@@ -81,9 +88,8 @@ def _add_setting(group, e: Entry) -> None:
     elif e.kind in ("float", "int"):
         kw["type"] = _number(float if e.kind == "float" else int, s.inf_ok)
         kw["metavar"] = s.metavar or ("N" if e.kind == "int" else "X")
-    elif e.kind == "bool":
-        kw["type"] = lambda t: {"true": True, "false": False}[t.lower()]
-        kw["metavar"] = "true|false"
+    elif e.kind == "bool":  # --moving-start alone is true; --moving-start false
+        kw.update(nargs="?", const=True, type=_truth, metavar="true|false")
     group.add_argument(e.flag, **kw)
 
 

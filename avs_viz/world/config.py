@@ -17,7 +17,7 @@ from ..errors import ConfigError
 from ..settings import check_fields, parse_occlusion, setting
 from .lens import check_distortion
 
-PATHS = ("line", "circle", "eight", "random")
+PATHS = ("line", "circle", "eight", "random", "depth", "lissajous")
 VISIONS = ("render", "geometric")
 ARMS = ("panda", "ur5")
 
@@ -253,7 +253,14 @@ class WorldConfig:
         12, help="stationary landmarks seen by both cameras", low=3, high=100, alias="landmarks", unset=True
     )
     calibration_marks: int = setting(5, help="extra marks seen once, offline, for the rectification", low=0, high=50)
-    path: str = setting("line", help="the target's path", choices=PATHS, alias="path", live=True)
+    path: str = setting(
+        "line",
+        help="the target's path: line (the paper's), circle, eight, random curves, depth (towards and away "
+        "from the rig), lissajous (a 3-D curve)",
+        choices=PATHS,
+        alias="path",
+        live=True,
+    )
     speed_mm_s: float = setting(
         150.0,
         help="target speed along its path",
@@ -324,6 +331,18 @@ class WorldConfig:
         alias="plant",
         unset=True,
         live=True,
+    )
+    vary_scene: bool = setting(
+        False,
+        help="a seed varies the scene too: the start posture, the path's phase and direction, the landmarks' "
+        "layout, the target's distance (world.scenario.RANGES), from a stream of its own",
+        alias="vary_scene",
+    )
+    moving_start: bool = setting(
+        False,
+        help="the target moves from the first tick: the exploration, calibration and start-up happen while "
+        "it moves (false: it waits until the exploration has ended)",
+        alias="moving_start",
     )
     servo_tau_s: float = _plant_field("servo_tau_s")
     accel_limit: float = _plant_field("accel_limit")

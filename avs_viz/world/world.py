@@ -23,9 +23,14 @@ from .lens import distort_px
 from .paths import LinePath
 from .plant import JointPlant, PlantStep, exposure_times
 from .robot import Arm
+from .scenario import FIXED, Scenario
 
 
 # ---------------------------------------------------------------------------- paths
+#: the paths along one direction, which a finite ``target_accel`` turns into a :class:`LinePath`
+LINE_PATHS = ("line", "depth")
+
+
 class TargetPath:
     """A closed curve traversed at constant speed (arc-length parametrised).
 
@@ -61,18 +66,23 @@ def make_path(
     forward: np.ndarray,
     rng: np.random.Generator,
     samples: int = 4096,
+    mirror: float = 1.0,
 ) -> TargetPath:
-    """Target paths through the start point, in the plane facing the rig.
+    """Target paths through the start point.
 
     ``line``: back and forth along ``lateral`` over +-amplitude (the paper's experiment);
-    ``circle``: radius ``amplitude`` around the start, reached along a radius; ``eight``: a lemniscate of
-    Gerono, +-amplitude wide; ``random``: a smooth closed curve of random harmonics within
-    about +-amplitude laterally, +-0.7 amplitude vertically and +-0.1 m in depth.
+    ``depth``: back and forth along ``forward``, towards and away from the rig, over
+    +-amplitude (the disparity and the VSTIF's ``d`` move); ``circle``: radius ``amplitude``
+    around the start, reached along a radius; ``eight``: a lemniscate of Gerono, +-amplitude
+    wide; ``random``: a smooth closed curve of random harmonics within about +-amplitude
+    laterally, +-0.7 amplitude vertically and +-0.1 m in depth; ``lissajous``: a 3-D Lissajous
+    curve, +-amplitude laterally, +-0.6 amplitude vertically, +-0.5 amplitude in depth.
+    ``mirror = -1`` traverses the path the other way round (its first axis mirrored).
     """
     A = amplitude
-    if kind == "line":
-        y = np.array([0.0, A, 0.0, -A])
-        pts = np.outer(y, lateral)
+    if kind in LINE_PATHS:
+        y = mirror * np.array([0.0, A, 0.0, -A])
+        pts = np.outer(y, lateral if kind == "line" else forward)
         return TargetPath(kind, pts)
     phi = np.linspace(0.0, 2 * np.pi, samples, endpoint=False)
     if kind == "circle":
@@ -83,6 +93,8 @@ def make_path(
         c = np.zeros_like(a)
     elif kind == "eight":
         a, b, c = A * np.sin(phi), 0.5 * A * np.sin(2 * phi), np.zeros_like(phi)
+    elif kind == "lissajous":
+        a, b, c = A * np.sin(phi), 0.6 * A * np.sin(2 * phi), 0.5 * A * np.sin(3 * phi)
     elif kind == "random":
         comps = []
         for scale in (A, 0.7 * A, 0.1):
@@ -94,7 +106,7 @@ def make_path(
         a, b, c = comps
     else:
         raise ValueError(f"unknown path {kind!r}")
-    pts = np.outer(a, lateral) + np.outer(b, up) + np.outer(c, forward)
+    pts = np.outer(mirror * a, lateral) + np.outer(b, up) + np.outer(c, forward)
     return TargetPath(kind, pts)
 
 
@@ -144,8 +156,16 @@ class World:
     #: sub-frames over the exposure a renderer averages (motion blur); geometric vision projects at its midpoint
     EXPOSURE_SUBFRAMES = 4
 
-    def __init__(self, config: WorldConfig, rng: np.random.Generator, dt: float = 1.0 / 30.0, latency_ticks: int = 1):
+    def __init__(
+        self,
+        config: WorldConfig,
+        rng: np.random.Generator,
+        dt: float = 1.0 / 30.0,
+        latency_ticks: int = 1,
+        scenario: Scenario = FIXED,
+    ):
         self.config = config
+        self.scenario = scenario
         self.dt = dt
         self.arm = Arm(config.arm)
         cam = PinholeCamera(f=config.focal_px, width=config.width, height=config.height)
@@ -156,7 +176,8 @@ class World:
         spec = self.arm.spec
         p_rig0 = np.array(spec.start_position, dtype=float)
         forward = np.array([1.0, 0.0, 0.0])
-        q0 = self.arm.ik_look(p_rig0, forward, np.array(spec.q_seed))
+        q_seed = np.array(spec.q_seed) if scenario.posture is None else np.array(spec.q_seed) + scenario.posture
+        q0 = self.arm.ik_look(p_rig0, forward, q_seed)
         T_world_flange0 = self.arm.fk(q0)
         # rig axes (OpenCV): x right (world -y), y down (world -z), z forward (world +x)
         R_world_rig0 = np.column_stack([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], forward])
@@ -169,23 +190,31 @@ class World:
         self.forward = forward
 
         # target: starts on the rig axis at target_distance, path through that point
-        self.target_start = p_rig0 + config.target_distance * forward
-        self.path = make_path(config.path, config.amplitude_m, self.lateral, self.up, forward, rng)
-        if config.path == "line" and np.isfinite(config.target_accel):
-            self.path = LinePath(config.amplitude_m, self.lateral, self.speed_m_s, config.target_accel)
-        self.landmarks = self._ring(rng, config.landmarks, config.landmark_distance, (0.48, 0.68), 0.3, 0.0)
+        self.target_start = p_rig0 + (config.target_distance + scenario.target_offset) * forward
+        self.path = make_path(
+            config.path, config.amplitude_m, self.lateral, self.up, forward, rng, mirror=scenario.direction
+        )
+        if config.path in LINE_PATHS and np.isfinite(config.target_accel):
+            self.path = self._line_path(self.speed_m_s, config.target_accel)
+        k, rot = scenario.ring_scale, scenario.ring_rotation
+        self.landmarks = self._ring(
+            rng, config.landmarks, config.landmark_distance, (0.48 * k, 0.68 * k), scenario.depth_spread, rot
+        )
         self.calibration = self._ring(
             rng,
             config.calibration_marks,
             config.landmark_distance,
-            (0.55, 0.8),
+            (0.55 * k, 0.8 * k),
             0.35,
-            np.pi / max(config.calibration_marks, 1),
+            rot + np.pi / max(config.calibration_marks, 1),
         )
         self.landmarks0 = self.landmarks.copy()
         self.t = 0.0
         self.t_track = 0.0  # time since the target started moving [s]
-        self.path_distance = 0.0
+        #: where on its path the target starts (the scenario's phase): a distance [m] along a
+        #: closed path; a :class:`LinePath`'s is in its time origin
+        self.path_start = scenario.phase * self.path.length if isinstance(self.path, TargetPath) else 0.0
+        self.path_distance = self.path_start
         self.target_moving = False
         self.last_step = StepCheck()  # what the last step had to correct (none yet)
         self.latency_ticks = latency_ticks
@@ -198,36 +227,47 @@ class World:
         self._target_cache: tuple | None = None  # (path, distance, position)
         self._target_marker = None
 
+    def _line_direction(self) -> np.ndarray:
+        """The world direction of a line path's ``+y`` (mirrored by the scenario's direction)."""
+        axis = self.lateral if self.config.path == "line" else self.forward
+        return self.scenario.direction * axis
+
+    def _line_path(self, speed: float, accel: float, t0: float = 0.0) -> LinePath:
+        """The config's line (``line``, ``depth``) at ``speed`` [m/s] with reversals at ``accel``
+        [m/s^2], its time origin ``t0`` [s] moved back by the scenario's phase of a period."""
+        A = self.config.amplitude_m
+        period = 2.0 * (2.0 * A / speed + speed / accel) if speed > 0 else 0.0
+        return LinePath(A, self._line_direction(), speed, accel, t0=t0 - self.scenario.phase * period)
+
     def set_path(self, kind: str, rng: np.random.Generator) -> None:
         """A new target path; the target restarts at its start point."""
-        self.path = make_path(kind, self.config.amplitude_m, self.lateral, self.up, self.forward, rng)
-        if kind == "line" and np.isfinite(self.config.target_accel):
-            self.path = LinePath(
-                self.config.amplitude_m, self.lateral, self.speed_m_s, self.config.target_accel, t0=self.t_track
-            )
-        self.path_distance = 0.0
+        self.path = make_path(
+            kind, self.config.amplitude_m, self.lateral, self.up, self.forward, rng, mirror=self.scenario.direction
+        )
+        if kind in LINE_PATHS and np.isfinite(self.config.target_accel):
+            self.path = self._line_path(self.speed_m_s, self.config.target_accel, t0=self.t_track)
+        self.path_start = self.path_distance = 0.0
 
     def retimed_line(self, speed_mm_s: float, target_accel: float) -> LinePath | None:
         """The line path at a new speed [mm/s] and reversal acceleration [m/s^2], the target where it
         is now and moving the same way (:meth:`LinePath.retimed`); ``None`` when the path is not a
         line, or stays the instant line it is. Raises ``ConfigError`` (nothing changes) for a speed
         the acceleration cannot reach. Install it with :meth:`set_line`."""
-        if self.config.path != "line":
+        if self.config.path not in LINE_PATHS:
             return None
         v = speed_mm_s / 1000.0
         path = self.path
+        d = self._line_direction()
         if not isinstance(path, LinePath):
             if not np.isfinite(target_accel):
                 return None
             # the instant line as a LinePath at the target's place on it: same position and direction
             old_v = self.speed_m_s
             if old_v > 0:
-                path = LinePath(
-                    self.config.amplitude_m, self.lateral, old_v, np.inf, t0=self.t_track - self.path_distance / old_v
-                )
+                path = LinePath(self.config.amplitude_m, d, old_v, np.inf, t0=self.t_track - self.path_distance / old_v)
             else:
-                y = float(self.path.offset(self.path_distance) @ self.lateral)
-                path = LinePath(self.config.amplitude_m, self.lateral, 0.0, np.inf, hold=y)
+                y = float(self.path.offset(self.path_distance) @ d)
+                path = LinePath(self.config.amplitude_m, d, 0.0, np.inf, hold=y)
         return path.retimed(v, self.t_track, accel=target_accel)
 
     def set_line(self, path: LinePath) -> None:
@@ -296,7 +336,7 @@ class World:
             return self.target_position()
         if isinstance(self.path, LinePath):
             return self.target_position(max(self.t_track - seconds, 0.0))
-        return self.target_position(max(self.path_distance - self.speed_m_s * seconds, 0.0))
+        return self.target_position(max(self.path_distance - self.speed_m_s * seconds, self.path_start))
 
     def exposure_state(self, samples: int) -> tuple[np.ndarray, np.ndarray]:
         """Joints (K, n) [rad] and target positions (K, 3) [m] at ``samples`` times spread over
