@@ -1,18 +1,26 @@
-"""The contract between the world and the controller, owned by neither side.
+"""The contracts between the world, the run loop and the controller, owned by no side.
 
-The vision front end reports :class:`TrackedFeatures` (pixels only); the run loop adds the
-measured joint values and time to make the :class:`Observation` the controller receives;
-:class:`JointLimits` is the robot's spec sheet. Nothing here knows the world's truth.
+The vision front end reports :class:`TrackedFeatures` (pixels only); with the measured
+joint values and time they make the :class:`Observation` the controller receives;
+:class:`JointLimits` is the robot's spec sheet. :class:`World` is what the run loop
+(:class:`~avs_viz.sim.Simulation`) talks to: an arm with two cameras that takes joint
+commands and gives back what its sensors saw. :class:`Truth` is what only a simulated
+world can add (true projections, the true Jacobian, where the target is), for the metrics
+and the demo's drawing; a real arm has none. Nothing here holds the world's truth.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import TYPE_CHECKING, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
 from .errors import ConfigError
+
+if TYPE_CHECKING:
+    from .config import WorldConfig
 
 
 @dataclass(frozen=True)
@@ -69,3 +77,149 @@ class JointLimits:
             raise ConfigError("joint limits must be three arrays of the same length")
         if not (np.all(hi > lo) and np.all(v > 0)):
             raise ConfigError("joint limits need upper > lower and positive velocity limits")
+
+
+class StepCheck(NamedTuple):
+    """What the drives had to correct of the commands in force over the last step, measured
+    on the commands as given (before the drives' clamps); a real arm's driver reports it.
+
+    Attributes:
+        finite: the commands had the arm's shape and only finite values (else they were
+            ignored: the joints held).
+        speed_frac: ``max_i |u_i| / v_i``, the command's speed as a fraction of the joint's
+            velocity limit; above 1 the drive clipped it.
+        excess_rad: how far ``theta + u T`` would have left the joint limits [rad]; 0 when
+            inside, above 0 when the drive stopped a joint at its limit.
+    """
+
+    finite: bool = True
+    speed_frac: float = 0.0
+    excess_rad: float = 0.0
+
+
+@runtime_checkable
+class Truth(Protocol):
+    """What a simulated world knows and a real one does not: read by the metrics and the
+    demo's drawing, never by the controller. Every array returned is a copy.
+
+    A world without it (``World.truth is None``) runs the same; its run reports no error
+    metrics (``null``).
+    """
+
+    @property
+    def q(self) -> np.ndarray:
+        """The true joint values now, (n,) [rad]."""
+        ...
+
+    def target_position(self) -> np.ndarray:
+        """The target's true position now, (3,) [m] (world frame)."""
+        ...
+
+    def true_features(self, points: np.ndarray) -> np.ndarray:
+        """Where world points (K, 3) [m] project now: ``[x1, y1, x2, y2]`` [px] each, (K, 4);
+        the target's position gives the true feature ``x_o``, its position a tick ago the
+        true VSTIF ``x'`` (eq. 14)."""
+        ...
+
+    def true_jacobian(self) -> np.ndarray:
+        """The true image Jacobian ``dx_o/dtheta`` now, the target held still, (4, n) [px/rad]."""
+        ...
+
+    def camera_poses(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(T_world_cam_left, T_world_cam_right)`` now, (4, 4) each (OpenCV camera axes)."""
+        ...
+
+
+@runtime_checkable
+class World(Protocol):
+    """An arm with two cameras, as the run loop sees it: joint commands and time in, what the
+    sensors saw out. Connect your own arm and cameras by implementing it
+    (``docs/design.md``, "Connecting your own arm and cameras").
+
+    One tick of :class:`~avs_viz.sim.Simulation`, in this order::
+
+        obs = world.sense()              # None: the image pair was lost
+        u = controller.step(obs)         # (skipped when obs is None)
+        marks = world.calibration_marks()  # while the controller calibrates
+        world.command(u, obs.t)          # queued: takes effect the world's delay after t
+        world.step()                     # the world moves on by dt
+        world.last_step                  # what the drives corrected
+        world.start_target()             # once, when the controller starts tracking
+
+    Attributes:
+        dt: the period of a tick [s] (the cameras' frame period).
+        n_joints: the arm's joints.
+        image_size: ``(width, height)`` of both images [px].
+        t: the world's clock [s]: the time the next :meth:`sense` is taken at.
+        t_track: time since :meth:`start_target` [s] (0 before).
+        last_step: the :class:`StepCheck` of the last :meth:`step`.
+        truth: the :class:`Truth` of a simulated world; ``None`` for a real one.
+    """
+
+    dt: float
+
+    @property
+    def n_joints(self) -> int: ...
+
+    @property
+    def image_size(self) -> tuple[int, int]: ...
+
+    @property
+    def t(self) -> float: ...
+
+    @property
+    def t_track(self) -> float: ...
+
+    @property
+    def last_step(self) -> StepCheck: ...
+
+    @property
+    def truth(self) -> Truth | None: ...
+
+    def joint_limits(self) -> JointLimits:
+        """The arm's published joint limits (a spec sheet, given to the controller)."""
+        ...
+
+    def sense(self) -> Observation | None:
+        """Take the image pair now and track it: the :class:`Observation` (copies, never views
+        of the world's state), or ``None`` when the pair was lost (a frame drop: no pixels,
+        no joint values this tick)."""
+        ...
+
+    def calibration_marks(self) -> tuple[np.ndarray, np.ndarray]:
+        """The marks (landmarks, calibration marks) found in both images at the current pose:
+        ``(pts_left, pts_right)``, (K, 2) each [px], row ``k`` the same mark; pooled by the run
+        into the rectification (``docs/calibration.md``). Called at the start pose first,
+        then at poses the run chooses."""
+        ...
+
+    def command(self, u: np.ndarray, t_image: float) -> None:
+        """Queue the joint-velocity command ``u`` (n,) [rad/s] computed from the image taken at
+        ``t_image`` [s]: it takes effect the world's camera-to-command delay after that image
+        (the delay queue of a real arm's driver), and holds until the next one does."""
+        ...
+
+    def step(self) -> None:
+        """Advance by ``dt``: the joints move under the commands in force (clamped by the
+        drives, see :attr:`last_step`), the target moves once started."""
+        ...
+
+    def start_target(self) -> None:
+        """Tracking begins: the target starts along its path (a real target ignores it)."""
+        ...
+
+    def apply(self, config: WorldConfig) -> None:
+        """Take new world settings between ticks (the demo's live changes: path, speed,
+        noise, plant, frame drops, ...). ``config`` is validated; a world takes what it
+        models and ignores the rest. Raises ``ConfigError`` and changes nothing when a
+        change cannot be made now."""
+        ...
+
+    def images(self) -> tuple[np.ndarray, np.ndarray] | None:
+        """Copies of the last image pair the cameras took, ``None`` when the world has none
+        (geometric vision projects instead of rendering)."""
+        ...
+
+    def close(self) -> None:
+        """Release the world's threads and devices (safe to call twice)."""
+        ...
