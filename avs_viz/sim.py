@@ -1,15 +1,18 @@
-"""One simulated run: world, vision, controller, latency and metrics, tick by tick.
+"""One run: a world, the controller and the metrics, tick by tick.
 
-The loop per tick ``k`` (period ``T``):
+The run talks to its world through :class:`avs_viz.interface.World` only (built by
+:func:`avs_viz.world.factory.make_world`, or handed in: your own arm and cameras). The loop
+per tick ``k`` (period ``T``):
 
-1. vision measures the world (render + template tracking, or projection + noise), unless
-   the image pair is lost (``frame_drop``): then neither the tracker nor the controller
-   sees anything this tick;
+1. the world senses (``world.sense()``: render + template tracking, or projection + noise),
+   unless the image pair is lost (``frame_drop``; ``None``): then neither the tracker nor
+   the controller sees anything this tick;
 2. the controller turns the :class:`~avs_viz.interface.Observation` into a command;
-3. the command joins the plant's queue (:class:`~avs_viz.world.plant.JointPlant`): it takes
-   effect the true delay after its image (``plant_delay_s``, or the controller's
-   ``latency_ticks`` when that is not given), and the plant moves the arm over the tick;
-4. the metrics compare against the truth (never fed back).
+3. the command joins the world's queue (``world.command(u, t_image)``): it takes effect the
+   true delay after its image (``plant_delay_s``, or the controller's ``latency_ticks``
+   when that is not given), and ``world.step()`` moves the arm over the tick;
+4. the metrics compare against the world's truth (``world.truth``, never fed back); a
+   world without truth (a real arm) reports no error metrics (``null``).
 
 Before tracking starts the controller explores with small joint moves while the target
 stands still (its initial Jacobian); the target's clock starts when tracking does, and the
@@ -27,7 +30,6 @@ other modes need no rectification: they calibrate only when switched to extended
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import os
 import time
@@ -39,11 +41,9 @@ import numpy as np
 from .config import RunConfig, live_names, plant_preset
 from .controller.control import AVSController
 from .errors import AVSError, ConfigError, RectificationError
-from .interface import Observation, TrackedFeatures
+from .interface import Observation, World
 from .jsonout import plain
-from .world.plant import frame_dropped
-from .world.sensors import GeometricVision, RenderVision
-from .world.world import World
+from .world.factory import make_world
 
 
 # ---------------------------------------------------------------------------- run
@@ -131,10 +131,6 @@ class RunResult:
         return plain(asdict(self))
 
 
-def _usable_cores() -> int:
-    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
-
-
 def _rss_mb() -> float:
     """Resident memory of this process [MB] (Linux /proc; NaN elsewhere)."""
     try:
@@ -207,7 +203,7 @@ def _resolved_delay(run: RunConfig) -> RunConfig:
 
 
 class Simulation:
-    """World (with its plant of real hardware) + vision + controller for one run.
+    """A world (:class:`~avs_viz.interface.World`) + the controller + the metrics for one run.
 
     Args:
         run: the run's configuration.
@@ -215,32 +211,27 @@ class Simulation:
         camera_thread: render vision: the right camera on a second thread; default: when
             this process may use more than one core. Runs are the same either way; a sweep
             that already keeps every core busy with one run each turns it off.
+        world: the world to run in (your own arm and cameras); default: the one
+            :func:`~avs_viz.world.factory.make_world` builds from ``run``. A world whose
+            ``truth`` is ``None`` runs the same and reports no error metrics.
     """
 
-    def __init__(self, run: RunConfig, jacobian_every: int = 3, camera_thread: bool | None = None):
+    def __init__(
+        self,
+        run: RunConfig,
+        jacobian_every: int = 3,
+        camera_thread: bool | None = None,
+        world: World | None = None,
+    ):
         run = _resolved_delay(run)
         self.run_config = run
-        # a fourth child for the frame drops, a fifth for the noise of the calibration views
-        # after the start pose's: the first three (and their streams) are unchanged
+        # the world's streams (docs/design.md, "Determinism"): the layout, the vision's noise,
+        # (unused), the frame drops, the calibration views after the start pose's
         seeds = np.random.SeedSequence(run.seed).spawn(5)
-        self.world = World(
-            run.world, np.random.default_rng(seeds[0]), dt=run.controller.dt, latency_ticks=run.controller.latency_ticks
-        )
-        self._drop_rng = np.random.default_rng(seeds[3])
-        noise = run.world.pixel_noise
-        if run.world.vision == "render":
-            if camera_thread is None:
-                camera_thread = _usable_cores() > 1
-            self.vision = RenderVision(
-                self.world, noise, np.random.default_rng(seeds[1]), seed=run.seed, camera_thread=camera_thread
-            )
-        else:
-            self.vision = GeometricVision(self.world, noise, np.random.default_rng(seeds[1]))
-        self.controller = AVSController(run.controller, self.world.joint_limits(), (run.world.width, run.world.height))
-        self._calibration_rng = np.random.default_rng(seeds[4])
-        #: ``[(pts_left, pts_right), ...]``: the marks seen at each pose so far, the start pose
-        #: first (its noise from the vision's own stream, as when it was the only view)
-        self.calibration_views: list[tuple[np.ndarray, np.ndarray]] = [self.vision.calibration_points()]
+        self.world: World = make_world(run, seeds, camera_thread) if world is None else world
+        self.controller = AVSController(run.controller, self.world.joint_limits(), self.world.image_size)
+        #: ``[(pts_left, pts_right), ...]``: the marks seen at each pose so far, the start pose first
+        self.calibration_views: list[tuple[np.ndarray, np.ndarray]] = [self.world.calibration_marks()]
         self.calibration_residual_px = float("nan")  # of the rectification in use; NaN: none yet
         self.calibration_error = ""  # why the last calibration failed ("" if none did)
         self.uncalibrated_ticks = 0
@@ -250,7 +241,8 @@ class Simulation:
         self.jacobian_every = jacobian_every
         self.tick_count = 0
         self.exploration_ticks = 0
-        self._prev_target = self.world.target_position()
+        truth = self.world.truth
+        self._prev_target = None if truth is None else truth.target_position()  # for the true VSTIF
         self.records: list[TickRecord] = []
         #: keep every TickRecord (scripts, plots); long runs keep running statistics only
         self.keep_records = run.duration <= 600
@@ -266,13 +258,12 @@ class Simulation:
     def tracking(self) -> bool:
         return self.controller.phase == "track"
 
-    _FEATURES = tuple(f.name for f in dataclasses.fields(TrackedFeatures))
-
-    def observe(self) -> Observation:
-        """What the controller gets this tick; also kept as ``last_observation`` (for display)."""
-        m = self.vision.measure()
-        obs = Observation(t=self.world.t, theta=self.world.q.copy(), **{k: getattr(m, k) for k in self._FEATURES})
-        self.last_observation = obs
+    def observe(self) -> Observation | None:
+        """What the controller gets this tick (``world.sense()``; ``None``: the image pair was
+        lost); the last one seen is kept as ``last_observation`` (for display)."""
+        obs = self.world.sense()
+        if obs is not None:
+            self.last_observation = obs
         return obs
 
     #: Settings that :meth:`apply` changes on a running simulation (``config.LIVE_SETTINGS``).
@@ -297,21 +288,7 @@ class Simulation:
                 f"extended mode needs the rectification: the calibration from {len(self.calibration_views)} "
                 f"views failed ({self.calibration_error})"
             )
-        w = self.world
-        old = self.run_config.world
-        line = None
-        if new.world.path == old.path and (new.world.speed_mm_s, new.world.target_accel) != (
-            old.speed_mm_s,
-            old.target_accel,
-        ):
-            line = w.retimed_line(new.world.speed_mm_s, new.world.target_accel)  # may refuse: nothing changed yet
-        w.config = new.world
-        if new.world.path != old.path:
-            w.set_path(new.world.path, np.random.default_rng(self.run_config.seed))
-        elif line is not None:
-            w.set_line(line)
-        w.retune_plant(new.controller.latency_ticks)
-        self.vision.noise_px = new.world.pixel_noise
+        self.world.apply(new.world)  # may refuse (a speed the reversals cannot reach): nothing changed yet
         ctrl = {k: v for k, v in changes.items() if k in live_names("controller")}
         if ctrl:
             self.controller.set_params(**ctrl)
@@ -348,7 +325,7 @@ class Simulation:
             return ""
         views = self.calibration_views
         if ctrl.phase == "explore" or explored or self._awaiting_calibration:
-            views.append(self.vision.calibration_points(self._calibration_rng))
+            views.append(self.world.calibration_marks())
             if len(views) > self.CALIBRATION_MAX_VIEWS:
                 # keep the exploration's views, drop the oldest after them (while exploring, the
                 # oldest after the start pose's: a long exploration keeps its newest)
@@ -377,40 +354,44 @@ class Simulation:
 
     def tick(self) -> TickRecord:
         t0 = time.perf_counter()
-        w = self.world
+        w, truth = self.world, self.world.truth
         was_tracking = self.tracking
-        dropped = frame_dropped(self._drop_rng, w.config.frame_drop)
+        obs = self.observe()
+        dropped = obs is None
         if dropped:  # the image pair is lost: the tracker and the controller see nothing this tick
             obs = self.last_observation
             u = np.full(w.n_joints, np.nan)
         else:
-            obs = self.observe()
             u = self.controller.step(obs)
         note = self._calibration_tick(not was_tracking and self.tracking, dropped)
         st = self.controller.status
         if note:
             st.notice = f"{note}; {st.notice}" if st.notice else note
-        x_true, x_prime_true = w.true_features(np.stack([w.target_position(), self._prev_target]))
-        vstif_err = float("nan")
-        if st.x_prime is not None and was_tracking and not dropped:
-            vstif_err = math.hypot(*(st.x_prime[:2] - x_prime_true[:2]).tolist())
-        j_err = float("nan")
-        if was_tracking and self.tick_count % self.jacobian_every == 0 and self.controller.J is not None:
-            J_true = w.true_jacobian()
-            j_err = float(np.linalg.norm(self.controller.J - J_true) / np.linalg.norm(J_true))
-        x_od = self.controller.x_od
-        err = math.hypot(*(x_true[:2] - x_od[:2]).tolist())
+        vstif_err = j_err = err = float("nan")
+        if truth is None:  # a real arm: nothing to compare against
+            x_true = x_prime_true = np.full(4, np.nan)
+        else:
+            # the true feature now, and the true VSTIF: the target's position a tick ago, seen now
+            x_true, x_prime_true = truth.true_features(np.stack([truth.target_position(), self._prev_target]))
+            if st.x_prime is not None and was_tracking and not dropped:
+                vstif_err = math.hypot(*(st.x_prime[:2] - x_prime_true[:2]).tolist())
+            if was_tracking and self.tick_count % self.jacobian_every == 0 and self.controller.J is not None:
+                J_true = truth.true_jacobian()
+                j_err = float(np.linalg.norm(self.controller.J - J_true) / np.linalg.norm(J_true))
+            x_od = self.controller.x_od
+            err = math.hypot(*(x_true[:2] - x_od[:2]).tolist())
         phase = "track" if was_tracking else "explore"
-        # the command takes effect the plant's delay after its image (a lost pair: the last one holds)
+        # the command takes effect the world's delay after its image (a lost pair: the last one holds)
         if not dropped:
-            w.plant.command(u, obs.t)
-        self._prev_target = w.target_position()
+            w.command(u, obs.t)
+        if truth is not None:
+            self._prev_target = truth.target_position()
         w.step()
         applied = w.last_step
         if not was_tracking and self.tracking:
             # exploration finished: the target starts moving now
             self.exploration_ticks = self.tick_count + 1
-            w.target_moving = True
+            w.start_target()
         self.tick_count += 1
         if dropped:
             x_meas, target_ok = np.full(4, np.nan), obs is None or obs.target_ok
@@ -528,7 +509,7 @@ class Simulation:
             plant=wc.plant,
             servo_lag_ms=wc.servo_tau_s * 1e3,
             accel_limit=float(wc.accel_limit),
-            plant_delay_ms=self.world.plant.delay_s * 1e3,
+            plant_delay_ms=float(wc.plant_delay_s) * 1e3,
             exposure_ms=wc.exposure_s * 1e3,
             distortion_k1=float(wc.distortion_k1),
             target_accel=float(wc.target_accel),
@@ -537,6 +518,10 @@ class Simulation:
             calibration_views=self._calibration_views_used,
             uncalibrated_ticks=self.uncalibrated_ticks,
         )
+
+    def close(self) -> None:
+        """Release the world's threads and devices (render vision's second camera thread)."""
+        self.world.close()
 
 
 def run_once(run: RunConfig, progress=None) -> RunResult:

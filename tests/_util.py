@@ -6,7 +6,7 @@ import time
 
 import numpy as np
 
-from avs_viz.world.render import Marker
+from avs_viz.world.markers import Marker
 
 
 def free_port() -> int:

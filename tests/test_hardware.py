@@ -24,7 +24,8 @@ from avs_viz.errors import ConfigError
 from avs_viz.sim import Simulation
 from avs_viz.world.camera import PinholeCamera
 from avs_viz.world.plant import exposure_times
-from avs_viz.world.render import Marker, SceneRenderer
+from avs_viz.world.markers import Marker
+from avs_viz.world.render import SceneRenderer
 from avs_viz.world.world import World
 
 ROOT = Path(__file__).resolve().parents[1]

@@ -14,7 +14,9 @@ from _util import facing_marker  # noqa: E402
 from avs_viz.errors import ConfigError
 from avs_viz.tracker import StereoFeatureTracker, TemplateTracker, TrackerConfig, TrackResult, to_gray
 from avs_viz.world.camera import PinholeCamera
-from avs_viz.world.render import BackgroundPlane, Marker, MarkerTextures, SceneRenderer, export_textures
+from avs_viz.world.markers import BackgroundPlane, Marker
+from avs_viz.world.render import SceneRenderer
+from avs_viz.world.textures import MarkerTextures, export_textures
 
 F, W, H = 324.0, 640, 480
 K_TEST = np.array([[F, 0.0, W / 2.0], [0.0, F, H / 2.0], [0.0, 0.0, 1.0]])

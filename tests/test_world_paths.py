@@ -27,7 +27,8 @@ from avs_viz.errors import ConfigError
 from avs_viz.sim import Simulation
 from avs_viz.tracker import StereoFeatureTracker as _StereoFeatureTracker
 from avs_viz.world.camera import PinholeCamera
-from avs_viz.world.render import BackgroundPlane, Marker, SceneRenderer
+from avs_viz.world.markers import BackgroundPlane, Marker
+from avs_viz.world.render import SceneRenderer
 from avs_viz.world.world import World
 
 
@@ -208,7 +209,7 @@ def floor_view_renderer(**kw):
     """A camera 1.5 m above a floor (z = 0, 20 x 20 m, from x = -5 to 15 m), looking
     horizontally along +x: its optical axis is parallel to the plane, and the plane reaches
     behind the camera."""
-    from avs_viz.world.render import BackgroundPlane
+    from avs_viz.world.markers import BackgroundPlane
 
     cam = PinholeCamera()
     floor = BackgroundPlane(np.array([5.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]), 20.0, 20.0)

@@ -148,7 +148,7 @@ class DemoApp(ControlLoop):
 
     # ------------------------------------------------------------------ view hooks
     def _view_setup(self) -> None:
-        w, wc = self.sim.world, self.sim.run_config.world
+        w, wc = self.sim.world.truth, self.sim.run_config.world  # the demo draws the truth
         self.images = CameraImages(
             w.camera, w.background_plane(), seed=self.sim.run_config.seed, image_noise_gray=wc.image_noise_gray
         )

@@ -409,7 +409,7 @@ class ControlLoop:
                 self._j_fill[i] = r.jacobian_rel_error
             row += [r.error_px, r.vstif_error_px, self._j_fill[i]]
         self.history.append(row)
-        self.trail.append(self.sim.world.target_position())
+        self.trail.append(self.sim.world.truth.target_position())
 
     # ------------------------------------------------------------------ requests (control thread)
     def _drain(self) -> None:
@@ -513,7 +513,7 @@ class ControlLoop:
         try:
             sims = [Simulation(run, camera_thread=threads)]
             if remote is not None:
-                sims.append(remote.wait_ready(arm=sims[0].world.arm))
+                sims.append(remote.wait_ready(arm=sims[0].world.truth.arm))
             elif compare is not None:
                 sims.append(Simulation(run.with_(mode=compare), camera_thread=threads))
         except BaseException:

@@ -78,7 +78,7 @@ class CameraImages:
 
     def snapshot(self, sim, rec) -> Frame:
         """Copy what the next pair of images shows from simulation ``sim`` and its last tick ``rec``."""
-        w, ctrl, m = sim.world, sim.controller, sim.last_observation
+        w, ctrl, m = sim.world.truth, sim.controller, sim.last_observation
         if self._static[0] is not w:  # the same marker objects each time: the renderer caches their geometry
             self._static = (w, list(w.static_markers()))
         lm = ok = rejected = left_out = None

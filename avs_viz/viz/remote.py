@@ -8,7 +8,7 @@ talks to :class:`RemoteSimulation`, a stand-in with what the loop, the scene and
 panels use of a simulation: ``tick()`` (or ``send_tick()`` then ``result()``, the main
 simulation ticking meanwhile), ``apply(**changes)``, ``run_config``, ``tick_count``,
 ``exploration_ticks``, ``tracking``, ``phase``, ``records``/``keep_records`` and ``world``
-(``q``, ``t``, ``arm``, ``target_position()``). Only small pickled objects cross the pipe:
+(``t``, and its ``truth``: ``q``, ``arm``, ``target_position()``). Only small pickled objects cross the pipe:
 the :class:`~avs_viz.sim.TickRecord`, joint values, the target's position, counters.
 
 Every receive has a timeout; the child ends when told, when the parent's end of the pipe
@@ -42,8 +42,8 @@ class CompareProcessError(AVSError):
 def _state(sim) -> tuple:
     w = sim.world
     return (
-        w.q.copy(),
-        w.target_position().copy(),
+        w.truth.q.copy(),
+        w.truth.target_position().copy(),
         float(w.t),
         sim.tick_count,
         sim.exploration_ticks,
@@ -101,17 +101,25 @@ def _serve(conn, run: RunConfig, camera_thread: bool | None) -> None:
 
 
 # ---------------------------------------------------------------------------- parent
-class _RemoteWorld:
-    """What the scene and the tests read of the compared world: joints, target, time, arm model."""
+class _RemoteTruth:
+    """What the scene and the tests read of the compared world's truth: joints, target, arm model."""
 
     def __init__(self, arm):
         self.arm = arm  # the same robot as the main simulation's (only the mode differs)
         self.q = np.zeros(0)
-        self.t = 0.0
         self._target = np.zeros(3)
 
     def target_position(self) -> np.ndarray:
         return self._target.copy()
+
+
+class _RemoteWorld:
+    """What the loop reads of the compared world (:class:`~avs_viz.interface.World`): its clock
+    and its truth (:class:`_RemoteTruth`)."""
+
+    def __init__(self, arm):
+        self.t = 0.0
+        self.truth = _RemoteTruth(arm)
 
 
 class RemoteSimulation:
@@ -188,13 +196,13 @@ class RemoteSimulation:
 
     def _take(self, state) -> None:
         w = self.world
-        w.q, w._target, w.t, self.tick_count, self.exploration_ticks, self.phase = state
+        w.truth.q, w.truth._target, w.t, self.tick_count, self.exploration_ticks, self.phase = state
 
     # ------------------------------------------------------------------ the simulation's interface
     def wait_ready(self, arm=None) -> RemoteSimulation:
         """Wait for the child's simulation to start; raises its ``AVSError`` (and ends the child)."""
         if arm is not None:
-            self.world.arm = arm
+            self.world.truth.arm = arm
         if not self._ready:
             try:
                 self.run_config, state = self._recv(self._start_timeout)

@@ -20,7 +20,7 @@ import viser
 import viser.transforms as vtf
 
 from ..world import robot as robot_mod
-from ..world.render import KIND_COLORS
+from ..world.markers import KIND_COLORS
 
 _RGB = {k: tuple(int(c) for c in reversed(v)) for k, v in KIND_COLORS.items()}  # KIND_COLORS are BGR
 GHOST_RGB = (255, 140, 30)
@@ -34,7 +34,7 @@ def wxyz_of(R: np.ndarray) -> np.ndarray:
 
 
 def _marker_wxyz(marker) -> np.ndarray:
-    # (right, down, -normal) is right-handed (render._plane_axes); a thin box's local z is the normal
+    # (right, down, -normal) is right-handed (markers._plane_axes); a thin box's local z is the normal
     return wxyz_of(np.column_stack([marker.right_axis, marker.down_axis, -marker.normal]))
 
 
@@ -223,14 +223,15 @@ class Scene:
 
     Args:
         server: the viser server.
-        world: the main simulation's :class:`~avs_viz.world.world.World` (static markers,
-            camera model, the arm's mounting).
+        truth: the main simulation's world truth (``sim.world.truth``, a
+            :class:`~avs_viz.world.world.World`: the arm model and its mounting, the static
+            markers, the camera model; the demo draws a world that has one).
         trail_len: points kept in the target's trail.
         light: light scene for software WebGL (collision meshes, no shadows).
     """
 
-    def __init__(self, server: viser.ViserServer, world, trail_len: int, light: bool):
-        s, w = server, world
+    def __init__(self, server: viser.ViserServer, truth, trail_len: int, light: bool):
+        s, w = server, truth
         shadows = not light
         s.scene.set_up_direction("+z")
         s.scene.configure_default_lights(enabled=True, cast_shadow=shadows)
@@ -317,7 +318,7 @@ class Scene:
             draw_trail: redraw the trail with this frame.
             draw_ghost: move the compared arm with this frame.
         """
-        w = sim.world
+        w = sim.world.truth
         p = np.array(w.target_position(), dtype=np.float64)
         cams = None
         if rays:
@@ -325,7 +326,7 @@ class Scene:
             cams = np.array([T_l[:3, 3], T_r[:3, 3]])
         return SceneFrame(
             q=np.array(w.q, dtype=np.float64),
-            q2=np.array(sim2.world.q, dtype=np.float64) if sim2 is not None and draw_ghost else None,
+            q2=np.array(sim2.world.truth.q, dtype=np.float64) if sim2 is not None and draw_ghost else None,
             target=p,
             trail=np.asarray(trail, dtype=np.float32) if draw_trail and len(trail) >= 2 else None,
             cams=cams,

@@ -17,7 +17,7 @@ front of a large textured background plane. Each camera image is built from
 
 The geometry of both (the plane's homography and mip level, each marker's box, level and
 homography) is computed for all cameras of a tick in two vectorised numpy passes
-(:func:`_background_geometry` and :func:`_marker_geometry`); only the warps are per image.
+(:func:`background_geometry` and :func:`marker_geometry`); only the warps are per image.
 
 Pixel convention (the one of OpenCV and of :meth:`PinholeCamera.project`): the pixel with
 integer indices ``(u, v)`` has its centre at image coordinates ``(u, v)``. A texture of
@@ -26,10 +26,8 @@ integer indices ``(u, v)`` has its centre at image coordinates ``(u, v)``. A tex
 
 from __future__ import annotations
 
-import functools
 import operator
 from collections.abc import Sequence
-from dataclasses import dataclass, field
 from pathlib import Path
 
 import cv2
@@ -37,359 +35,12 @@ import numpy as np
 
 from ..errors import ConfigError
 from .camera import PinholeCamera
+from .homography import background_geometry, marker_geometry, texture_to_plane
 from .lens import undistort_px
+from .markers import BackgroundPlane, Marker
+from .textures import MarkerTextures, clutter_texture
 
-MARKER_KINDS = ("landmark", "calibration", "target")
-
-# Fill colour of each kind (BGR): landmarks blue-ish, calibration marks yellow-green, target red.
-KIND_COLORS: dict[str, tuple[int, int, int]] = {
-    "landmark": (205, 125, 35),
-    "calibration": (40, 205, 175),
-    "target": (45, 40, 215),
-}
-_BLACK = (20, 20, 20)
-_WHITE = (240, 240, 240)
-_MASTER_SIZE = 512  # textures are drawn at this size, then area-averaged to the mip levels
 _NEAR = 0.01  # [m] markers with a corner closer than this to the camera plane are skipped
-
-
-def _unit(v: np.ndarray, name: str) -> np.ndarray:
-    v = np.asarray(v, dtype=float).reshape(3)
-    n = float(np.linalg.norm(v))
-    if not np.isfinite(n) or n < 1e-12:
-        raise ConfigError(f"{name} must be a finite non-zero 3-vector, got {v}")
-    return v / n
-
-
-def _plane_axes(normal: np.ndarray, up: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
-    """In-plane axes ``(right, down)`` of a plane facing a viewer along ``-normal``.
-
-    ``right = up x normal`` makes ``(right, down, -normal)`` a right-handed frame with OpenCV
-    axes, so a camera looking straight at the plane sees texture x to the right, y down.
-    """
-    if up is None:
-        up = np.array([0.0, 0.0, 1.0]) if abs(normal[2]) < 0.9 else np.array([0.0, -1.0, 0.0])
-    up = np.asarray(up, dtype=float).reshape(3)
-    up = up - (up @ normal) * normal
-    n_up = float(np.linalg.norm(up))
-    if n_up < 1e-9:
-        raise ConfigError("the up direction must not be parallel to the normal")
-    up = up / n_up
-    return np.cross(up, normal), -up
-
-
-@dataclass(frozen=True, eq=False)
-class Marker:
-    """A planar square marker in the world.
-
-    Attributes:
-        center: centre (3,) [m], world frame.
-        normal: unit normal (3,), pointing towards the viewer (the textured side).
-        size: side length [m].
-        kind: ``"landmark" | "calibration" | "target"`` (picks the colour scheme).
-        index: picks a distinct texture within the kind.
-        up: in-plane direction of the texture's top edge (3,); ``None`` takes world +z
-            (world -y when the normal is close to z). Only the texture's rotation depends on it.
-        corners: derived, (4, 3) [m], order top-left, top-right, bottom-right, bottom-left
-            as seen from the front.
-    """
-
-    center: np.ndarray
-    normal: np.ndarray
-    size: float
-    kind: str = "landmark"
-    index: int = 0
-    up: np.ndarray | None = None
-    right_axis: np.ndarray = field(init=False, repr=False)
-    down_axis: np.ndarray = field(init=False, repr=False)
-    corners: np.ndarray = field(init=False, repr=False)
-    _frame: np.ndarray = field(init=False, repr=False)
-
-    def __post_init__(self) -> None:
-        c = np.array(self.center, dtype=float).reshape(3)  # a copy: the caller's stays writable
-        if not np.all(np.isfinite(c)):
-            raise ConfigError(f"marker centre must be finite, got {c}")
-        n = _unit(self.normal, "marker normal")
-        if not (np.isfinite(self.size) and self.size > 0):
-            raise ConfigError(f"marker size must be > 0 [m], got {self.size}")
-        if self.kind not in MARKER_KINDS:
-            raise ConfigError(f"marker kind must be one of {MARKER_KINDS}, got {self.kind!r}")
-        if int(self.index) != self.index or self.index < 0:
-            raise ConfigError(f"marker index must be a non-negative integer, got {self.index}")
-        r, d = _plane_axes(n, self.up)
-        h = 0.5 * float(self.size)
-        offsets = h * np.array([-r - d, r - d, r + d, -r + d])  # (4, 3) corners around the centre
-        self._set_centre(c, offsets, np.stack([r, d, n, c]))  # frame (4, 3), stacked once for the renderer
-        for name, value in (("normal", n), ("right_axis", r), ("down_axis", d)):
-            value.setflags(write=False)
-            object.__setattr__(self, name, value)
-        object.__setattr__(self, "index", int(self.index))
-        object.__setattr__(self, "size", float(self.size))
-
-    def _set_centre(self, c: np.ndarray, offsets: np.ndarray, frame: np.ndarray) -> None:
-        frame[3] = c
-        for name, value in (("center", c), ("corners", c + offsets), ("_frame", frame), ("_offsets", offsets)):
-            value.setflags(write=False)
-            object.__setattr__(self, name, value)
-
-    def moved_to(self, center) -> Marker:
-        """The same marker (orientation, size, texture) with its centre at ``center`` (3,) [m];
-        cheaper than a new one (the moving target gets one every tick)."""
-        c = np.array(center, dtype=float).reshape(3)
-        if not np.all(np.isfinite(c)):
-            raise ConfigError(f"marker centre must be finite, got {c}")
-        m = object.__new__(Marker)
-        m.__dict__.update(self.__dict__)
-        m._set_centre(c, self._offsets, self._frame.copy())
-        return m
-
-
-@dataclass(frozen=True, eq=False)
-class BackgroundPlane:
-    """The large cluttered plane behind the scene.
-
-    Attributes:
-        point: centre of the textured rectangle (3,) [m], world frame.
-        normal: unit normal (3,) towards the viewer.
-        up: in-plane up direction of the texture (3,) (made orthogonal to the normal).
-        width, height: extent of the textured rectangle [m].
-        right_axis, down_axis: derived in-plane unit axes (3,) of the texture's x and y.
-    """
-
-    point: np.ndarray
-    normal: np.ndarray
-    up: np.ndarray
-    width: float
-    height: float
-    right_axis: np.ndarray = field(init=False, repr=False)
-    down_axis: np.ndarray = field(init=False, repr=False)
-
-    def __post_init__(self) -> None:
-        p = np.array(self.point, dtype=float).reshape(3)
-        n = _unit(self.normal, "background normal")
-        if not (np.isfinite(self.width) and np.isfinite(self.height) and self.width > 0 and self.height > 0):
-            raise ConfigError(f"background size must be > 0 [m], got {self.width} x {self.height}")
-        r, d = _plane_axes(n, self.up)
-        for name, value in (("point", p), ("normal", n), ("up", -d), ("right_axis", r), ("down_axis", d)):
-            value.setflags(write=False)
-            object.__setattr__(self, name, value)
-        object.__setattr__(self, "width", float(self.width))
-        object.__setattr__(self, "height", float(self.height))
-
-
-# --------------------------------------------------------------------------------------
-# Textures
-# --------------------------------------------------------------------------------------
-
-
-def _code_bits(kind: str, index: int, seed: int) -> np.ndarray:
-    """8 sector bits, unique per (kind, index) for index < 254, never all equal."""
-    kind_id = MARKER_KINDS.index(kind)
-    perm = np.random.default_rng([seed, 7919, kind_id]).permutation(np.arange(1, 255))
-    code = int(perm[index % perm.size])
-    return np.array([(code >> b) & 1 for b in range(8)], dtype=bool)
-
-
-def _draw_marker_master(kind: str, index: int, seed: int) -> np.ndarray:
-    """Marker texture at ``_MASTER_SIZE`` px, BGR uint8.
-
-    From the centre out: a disc of the kind colour, a black ring, a white ring, an annulus of
-    8 black/white sectors coding the index, the kind colour, a black square border. The
-    pattern is symmetric about the exact centre ``((S-1)/2, (S-1)/2)``, up to the sectors.
-    """
-    S = _MASTER_SIZE
-    col = KIND_COLORS[kind]
-    img = np.empty((S, S, 3), np.uint8)
-    img[:] = _BLACK
-    b = round(0.06 * S)
-    img[b : S - b, b : S - b] = col
-    shift = 4
-    c = round((S - 1) / 2.0 * (1 << shift))
-    centre = (c, c)
-
-    def disc(radius_frac: float, colour: tuple[int, int, int]) -> None:
-        cv2.circle(img, centre, round(radius_frac * S * (1 << shift)), colour, -1, cv2.LINE_AA, shift)
-
-    bits = _code_bits(kind, index, seed)
-    r_code = round(0.36 * S * (1 << shift))
-    for k, bit in enumerate(bits):
-        cv2.ellipse(
-            img,
-            centre,
-            (r_code, r_code),
-            0.0,
-            45.0 * k,
-            45.0 * (k + 1),
-            _WHITE if bit else _BLACK,
-            -1,
-            cv2.LINE_AA,
-            shift,
-        )
-    disc(0.25, _WHITE)
-    disc(0.18, _BLACK)
-    disc(0.10, col)
-    return img
-
-
-def _mip_levels(master: np.ndarray, sizes: Sequence[int], blur: float) -> list[np.ndarray]:
-    """Area-averaged BGR levels (opaque), each blurred by a Gaussian of ``blur`` texels.
-
-    INTER_AREA keeps the centred pixel mapping ``x_l = (x_0 + 0.5) S_l / S_0 - 0.5`` that
-    the homographies assume. The blur stands for the pixel's area integration and the lens
-    PSF: without it, bilinear sampling at a minification in [1, 2) aliases, and the
-    rendered pattern moves unevenly with sub-pixel shifts (up to ~0.2 px tracking error on
-    a 23 px marker; ~0.08 px with ``blur=0.8``). The symmetric kernel does not move the
-    pattern's centre. Reflection at the texture border keeps the black frame black.
-    """
-    out = []
-    for s in sizes:
-        lvl = master if master.shape[0] == s else cv2.resize(master, (s, s), interpolation=cv2.INTER_AREA)
-        if blur > 0:
-            lvl = cv2.GaussianBlur(lvl, (0, 0), blur, borderType=cv2.BORDER_REFLECT)
-        lvl = np.ascontiguousarray(lvl)
-        lvl.setflags(write=False)
-        out.append(lvl)
-    return out
-
-
-class MarkerTextures:
-    """Procedural, deterministic marker textures with a mip pyramid, per (kind, index).
-
-    Args:
-        seed: picks the index codes; equal seeds give equal textures.
-        texture_dir: optional folder with ``{kind}_{index:03d}.png`` (as written by
-            :func:`export_textures`); a file found there replaces the procedural texture.
-        sizes: mip level sizes [px], largest first.
-        blur: Gaussian blur of every level [texels] (anti-aliasing and lens PSF).
-    """
-
-    def __init__(
-        self,
-        seed: int = 0,
-        texture_dir: str | Path | None = None,
-        sizes: Sequence[int] = (128, 64, 32, 16),
-        blur: float = 0.8,
-    ):
-        sizes = tuple(int(s) for s in sizes)
-        if not sizes or any(s < 4 for s in sizes) or list(sizes) != sorted(sizes, reverse=True):
-            raise ConfigError(f"texture sizes must be >= 4 px and decreasing, got {sizes}")
-        if not (np.isfinite(blur) and blur >= 0):
-            raise ConfigError(f"texture blur must be >= 0 [texels], got {blur}")
-        self.seed = int(seed)
-        self.sizes = sizes
-        self.blur = float(blur)
-        self.texture_dir = None if texture_dir is None else Path(texture_dir)
-        self._cache: dict[tuple[str, int], list[np.ndarray]] = {}
-        self._sizes_f = np.asarray(sizes, dtype=float)
-
-    def master(self, kind: str, index: int) -> np.ndarray:
-        """Full-resolution BGR texture."""
-        if kind not in MARKER_KINDS:
-            raise ConfigError(f"marker kind must be one of {MARKER_KINDS}, got {kind!r}")
-        if self.texture_dir is not None:
-            path = self.texture_dir / f"{kind}_{index:03d}.png"
-            if path.is_file():
-                img = cv2.imread(str(path), cv2.IMREAD_COLOR)
-                if img is None or img.shape[0] != img.shape[1]:
-                    raise ConfigError(f"{path} is not a square colour image")
-                return img
-        return _draw_marker_master(kind, index, self.seed)
-
-    def levels(self, kind: str, index: int) -> list[np.ndarray]:
-        """Mip pyramid, sizes ``self.sizes``: (S, S, 3) uint8 BGR, read-only."""
-        key = (kind, int(index))
-        lv = self._cache.get(key)
-        if lv is None:
-            lv = _mip_levels(self.master(kind, index), self.sizes, self.blur)
-            self._cache[key] = lv
-        return lv
-
-    def level_for(self, size_px: float) -> int:
-        """Index of the smallest level at least ``size_px`` wide (else the largest): the
-        level the renderer samples for a marker whose longest edge is ``size_px`` on screen."""
-        return max(int(np.searchsorted(-self._sizes_f, -float(size_px), side="right")) - 1, 0)
-
-    @staticmethod
-    def center_color(kind: str) -> np.ndarray:
-        """BGR colour of the central disc, (3,) uint8."""
-        return np.array(KIND_COLORS[kind], dtype=np.uint8)
-
-
-def export_textures(
-    directory: str | Path, seed: int = 0, counts: dict[str, int] | None = None, size: int = 128
-) -> list[Path]:
-    """Write marker textures as PNG files ``{kind}_{index:03d}.png`` (``size`` px).
-
-    The default counts (12 landmarks, 8 calibration marks, 1 target) at 128 px take ~80 KB.
-    """
-    counts = {"landmark": 12, "calibration": 8, "target": 1} if counts is None else counts
-    directory = Path(directory)
-    directory.mkdir(parents=True, exist_ok=True)
-    paths = []
-    for kind, n in counts.items():
-        for i in range(n):
-            img = cv2.resize(_draw_marker_master(kind, i, seed), (size, size), interpolation=cv2.INTER_AREA)
-            p = directory / f"{kind}_{i:03d}.png"
-            cv2.imwrite(str(p), img, [cv2.IMWRITE_PNG_COMPRESSION, 9])
-            paths.append(p)
-    return paths
-
-
-@functools.lru_cache(maxsize=4)
-def clutter_texture(width: int = 2048, height: int = 1536, seed: int = 0) -> tuple[np.ndarray, ...]:
-    """Cluttered background texture and its area-averaged mip levels (BGR uint8, read-only).
-
-    Smooth colour gradients overlaid with random rectangles, circles, lines and blobs of
-    muted colours, lightly blurred. About 0.1 s to build; cached.
-    """
-    rng = np.random.default_rng([seed, 4242])
-    low = (rng.uniform(80, 170, size=(6, 8, 1)) + rng.uniform(-20, 20, size=(6, 8, 3))).astype(np.float32)
-    img = cv2.resize(low, (width, height), interpolation=cv2.INTER_CUBIC)
-    img = np.clip(img, 0, 255).astype(np.uint8)
-    scale = max(width, height)
-
-    def colour() -> tuple[int, int, int]:
-        grey = rng.uniform(30, 220)
-        c = grey + rng.uniform(-30, 30, size=3)
-        return tuple(int(v) for v in np.clip(c, 0, 255))
-
-    n_shapes = int(700 * width * height / (2048 * 1536))
-    for _ in range(n_shapes):
-        s = float(np.exp(rng.uniform(np.log(0.004), np.log(0.12)))) * scale
-        x, y = rng.uniform(0, width), rng.uniform(0, height)
-        kind = rng.integers(0, 5)
-        thick = -1 if rng.random() < 0.6 else int(rng.integers(2, 9))
-        if kind == 0:
-            w, h = s * rng.uniform(0.3, 1.5), s * rng.uniform(0.3, 1.5)
-            cv2.rectangle(img, (int(x), int(y)), (int(x + w), int(y + h)), colour(), thick, cv2.LINE_AA)
-        elif kind == 1:
-            cv2.circle(img, (int(x), int(y)), max(int(s / 2), 2), colour(), thick, cv2.LINE_AA)
-        elif kind == 2:
-            a = rng.uniform(0, np.pi)
-            p2 = (int(x + s * np.cos(a)), int(y + s * np.sin(a)))
-            cv2.line(img, (int(x), int(y)), p2, colour(), int(rng.integers(2, 10)), cv2.LINE_AA)
-        elif kind == 3:
-            axes = (max(int(s * rng.uniform(0.2, 0.8)), 2), max(int(s * rng.uniform(0.2, 0.8)), 2))
-            cv2.ellipse(img, (int(x), int(y)), axes, float(rng.uniform(0, 180)), 0, 360, colour(), -1, cv2.LINE_AA)
-        else:
-            k = int(rng.integers(3, 7))
-            ang = np.sort(rng.uniform(0, 2 * np.pi, k))
-            rad = s * rng.uniform(0.3, 0.7, k)
-            pts = np.stack([x + rad * np.cos(ang), y + rad * np.sin(ang)], axis=1).astype(np.int32)
-            cv2.fillPoly(img, [pts], colour(), cv2.LINE_AA)
-    img = cv2.GaussianBlur(img, (0, 0), 1.0)
-    levels = [img]
-    while min(levels[-1].shape[:2]) >= 128:
-        prev = levels[-1]
-        levels.append(cv2.resize(prev, (prev.shape[1] // 2, prev.shape[0] // 2), interpolation=cv2.INTER_AREA))
-    for lv in levels:
-        lv.setflags(write=False)
-    return tuple(levels)
-
-
-# --------------------------------------------------------------------------------------
-# Renderer
-# --------------------------------------------------------------------------------------
 
 
 def _disjoint(rects, width: int, height: int) -> list[tuple[int, int, int, int]]:
@@ -417,134 +68,6 @@ def _gray_readonly(bgr: np.ndarray) -> np.ndarray:
     g = cv2.cvtColor(bgr, cv2.COLOR_BGR2GRAY)
     g.setflags(write=False)
     return g
-
-
-def _texture_to_plane(size_m_x, size_m_y, n_px_x, n_px_y) -> np.ndarray:
-    """Affine map texture pixel (x, y, 1) -> plane coordinates (a, b, 1) [m] of a texture of
-    ``n_px_x x n_px_y`` px centred on a ``size_m_x x size_m_y`` rectangle:
-    ``a = (x + 1/2) s_x - size_m_x / 2`` with ``s_x = size_m_x / n_px_x`` [m per px], and so
-    for ``b``. Arrays broadcast: (..., 3, 3)."""
-    sx, sy = np.divide(size_m_x, n_px_x), np.divide(size_m_y, n_px_y)
-    A = np.zeros(np.broadcast(sx, sy).shape + (3, 3))
-    A[..., 0, 0], A[..., 0, 2] = sx, 0.5 * (sx - size_m_x)
-    A[..., 1, 1], A[..., 1, 2] = sy, 0.5 * (sy - size_m_y)
-    A[..., 2, 2] = 1.0
-    return A
-
-
-def _background_geometry(
-    R_cw: np.ndarray,
-    t_cw: np.ndarray,
-    frame: np.ndarray,
-    corners: np.ndarray,
-    DK: np.ndarray,
-    A: np.ndarray,
-    rhs: np.ndarray,
-    L: np.ndarray,
-    near: float,
-) -> tuple[np.ndarray, ...]:
-    r"""The background plane as k cameras (``R_cw`` (k, 3, 3), ``t_cw`` (k, 3)) see it.
-
-    ``frame`` (4, 3) holds the plane's texture axes ``r`` (right) and ``d`` (down), a point
-    ``p`` [m] of it and its unit normal ``n`` (world frame); ``corners`` (4, 3) [m] bound the
-    textured rectangle. Texture px of level 0 map to image px through the plane-induced
-    homography
-
-    .. math::
-
-        H_0 = D K \, [R r, \; R d, \; R p + t] \, A, \qquad H_L = H_0 L_\ell
-
-    (``A``: texture px to plane metres, :func:`_texture_to_plane`; ``D``: the 1/k image of
-    ``background_downscale``, ``DK = D K``; ``L`` (levels, 3, 3): level px to level-0 px,
-    ``x_0 = (x_l + 1/2) s - 1/2`` per axis for INTER_AREA levels). The mip level ``l`` comes
-    from the local scale at the plane point seen on the optical axis, ``x = H_0^{-1} rhs``
-    with ``rhs = D (c_x, c_y, 1)``: scaled to ``x_2 = 1`` it maps to ``w = 1 / x_2``, so
-    ``|det J| = |det H_0| / w^3 = |det H_0| |x_2|^3`` [image px^2 per texture px^2], and by
-    Cramer's rule ``x_2 = det[h_0, h_1, rhs] / det H_0``. The floor of
-    ``log2(1 / sqrt|det J|)`` leaves a minification in [1, 2), which bilinear sampling
-    handles; a view along the plane (``x_2 = 0``: the axis never meets it) takes level 0.
-
-    Returns:
-        ``seen`` (k,): the camera on the plane's front side (``n_c . p_c < 0``); ``level``
-        (k,); ``HL`` (k, 3, 3); ``behind`` (k,): a corner of the rectangle nearer than
-        ``near`` [m] to the camera plane (or behind it); ``p_c``, ``n_c`` (k, 3): the
-        plane's point [m] and normal in each camera frame.
-    """
-    X = frame @ R_cw.transpose(0, 2, 1)  # (k, 4, 3) rows: R r, R d, R p, R n
-    X[:, 2] += t_cw  # R p + t
-    p_c, n_c = X[:, 2], X[:, 3]  # (k, 3) [m], (k, 3)
-    seen = (n_c * p_c).sum(axis=1) < -1e-9
-    H0 = DK @ X[:, :3].transpose(0, 2, 1) @ A  # (k, 3, 3): D K [R r, R d, R p + t] A
-    H0_rhs = H0.copy()
-    H0_rhs[:, :, 2] = rhs  # h_0, h_1, rhs
-    det = np.linalg.det(H0)  # (k,); 0 only for a camera in the plane (not seen)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        area = np.abs(det) * np.abs(np.linalg.det(H0_rhs) / det) ** 3  # (k,) |det J|
-    usable = seen & np.isfinite(area) & (area > 0)
-    minification = 1.0 / np.sqrt(np.where(usable, area, 1.0))
-    level = np.where(usable, np.minimum(np.floor(np.log2(np.maximum(minification, 1.0))), len(L) - 1), 0).astype(int)
-    HL = H0 @ L[level]  # (k, 3, 3)
-    behind = ((corners @ R_cw[:, 2].T + t_cw[:, 2]) <= near).any(axis=0)  # corners' depth (4, k) [m]
-    return seen, level, HL, behind, p_c, n_c
-
-
-def _marker_geometry(
-    R_cw: np.ndarray,
-    t_cw: np.ndarray,
-    points: np.ndarray,
-    size: np.ndarray,
-    K: np.ndarray,
-    W: int,
-    H: int,
-    sizes: np.ndarray,
-    near: float,
-) -> tuple[np.ndarray, ...]:
-    r"""Which of M markers k cameras (``R_cw`` (k, 3, 3), ``t_cw`` (k, 3)) draw, where and how.
-
-    ``points`` (M, 8, 3): each marker's right, down and normal axes ``r, d, n``, its centre
-    ``c`` and its four corners [m] (world frame); ``size`` (M,) [m]; ``sizes`` the
-    decreasing texture level sizes [px]. A marker is drawn where every corner is beyond
-    ``near`` [m], it is seen from its front side (``n_c . c_c < 0``), and its ROI (the
-    corners' pixel bounding box, a pixel more each side for the bilinear edge, clipped to
-    the ``W x H`` image) is not empty. Its level is the smallest texture at least as large
-    as its longest projected edge (a minification in [1, 2), which bilinear sampling
-    handles), else the largest. Texture px ``(x, y, 1)`` map to marker-plane metres
-    ``(a, b, 1)``, to the camera frame and to ROI px through
-
-    .. math::
-
-        H = K_{roi} \, [R r, \; R d, \; R c + t] \, A, \qquad
-        A = \begin{bmatrix} s/S & 0 & s (1/S - 1)/2 \\ 0 & s/S & s (1/S - 1)/2 \\ 0 & 0 & 1 \end{bmatrix}
-
-    (``s`` the marker's size, ``S`` the level's: :func:`_texture_to_plane`; ``K_roi`` the
-    intrinsics with the principal point moved by the ROI's origin).
-
-    Returns:
-        ``keep`` (k, M); ``box`` (k, M, 4) ROI ``(x0, y0, x1, y1)`` [px]; ``level`` (k, M);
-        ``Hm`` (k, M, 3, 3); ``depth`` (k, M): the sum of the corners' z [m] (paint order).
-    """
-    k, M = len(R_cw), len(points)
-    X = (points.reshape(-1, 3) @ R_cw.transpose(0, 2, 1)).reshape(k, M, 8, 3)  # R v of every row, one product
-    G_rows = X[:, :, (0, 1, 3)]  # (k, M, 3, 3) rows: R r, R d, R c
-    G_rows[:, :, 2] += t_cw[:, None]  # R c + t
-    centre_c = G_rows[:, :, 2]  # (k, M, 3) [m]
-    corners_c = X[:, :, 4:] + t_cw[:, None, None]  # (k, M, 4, 3) [m]
-    z = corners_c[..., 2]  # (k, M, 4) [m]
-    visible = (z.min(axis=2) > near) & ((X[:, :, 2] * centre_c).sum(axis=2) < 0)  # (k, M): n_c . c_c < 0
-    z_safe = np.where(visible[..., None], z, 1.0)  # no division by the depth of a skipped marker
-    uv = corners_c[..., :2] / z_safe[..., None] * K[[0, 1], [0, 1]] + K[:2, 2]  # (k, M, 4, 2) [px]
-    box = np.concatenate([np.floor(uv.min(axis=2)) - 1, np.ceil(uv.max(axis=2)) + 2], axis=2)  # (k, M, 4)
-    box = np.minimum(np.maximum(box, 0), (W, H, W, H)).astype(int)  # clipped to the image
-    keep = visible & (box[..., 2] > box[..., 0]) & (box[..., 3] > box[..., 1])
-    d = uv[:, :, (1, 2, 3, 0)] - uv  # (k, M, 4, 2) edges [px]
-    edge = np.sqrt((d * d).sum(axis=3).max(axis=2))  # (k, M) the longest [px]
-    level = np.maximum(np.searchsorted(-sizes, -edge, side="right") - 1, 0)  # (k, M)
-    G = G_rows.transpose(0, 1, 3, 2)  # (k, M, 3, 3): [R r, R d, R c + t]
-    K_roi = np.empty(G.shape)
-    K_roi[:] = K
-    K_roi[..., :2, 2] -= box[..., :2]
-    A = _texture_to_plane(size, size, sizes[level], sizes[level])  # (k, M, 3, 3)
-    return keep, box, level, K_roi @ G @ A, z.sum(axis=2)
 
 
 class SceneRenderer:
@@ -843,7 +366,7 @@ class SceneRenderer:
 
     def _backgrounds(self, R_cw: np.ndarray, t_cw: np.ndarray) -> list[tuple | None]:
         """Per camera, how the background plane is drawn, ``(level, H (3, 3), behind, n_c,
-        p_c)``, or None where it is not seen (see :func:`_background_geometry`)."""
+        p_c)``, or None where it is not seen (see :func:`background_geometry`)."""
         bp = self.background_plane
         if bp is None:
             return [None] * len(R_cw)
@@ -860,11 +383,11 @@ class SceneRenderer:
             half_axes = np.stack([0.5 * bp.width * bp.right_axis, 0.5 * bp.height * bp.down_axis])  # (2, 3) [m]
             corners = bp.point + np.array([[-1.0, -1.0], [1.0, -1.0], [1.0, 1.0], [-1.0, 1.0]]) @ half_axes  # (4, 3)
             rhs = D @ np.array([self._K[0, 2], self._K[1, 2], 1.0])
-            A = _texture_to_plane(bp.width, bp.height, w0, h0)
+            A = texture_to_plane(bp.width, bp.height, w0, h0)
             frame = np.stack([bp.right_axis, bp.down_axis, bp.point, bp.normal])  # (4, 3)
             consts = self._bg_consts = (bp, frame, corners, D @ self._K, A, rhs, L)
         _, frame, corners, DK, A, rhs, L = consts
-        seen, level, HL, behind, p_c, n_c = _background_geometry(R_cw, t_cw, frame, corners, DK, A, rhs, L, _NEAR)
+        seen, level, HL, behind, p_c, n_c = background_geometry(R_cw, t_cw, frame, corners, DK, A, rhs, L, _NEAR)
         return [(int(level[c]), HL[c], bool(behind[c]), n_c[c], p_c[c]) if seen[c] else None for c in range(len(R_cw))]
 
     def _draw_background(self, background: tuple | None, rects: list | None = None) -> np.ndarray:
@@ -932,7 +455,7 @@ class SceneRenderer:
     def _stacked(self, markers: Sequence[Marker]) -> tuple:
         """Geometry of ``markers`` stacked into arrays, cached while the same objects come:
         ``points`` (M, 8, 3) (right, down and normal axes, centre, then the four corners [m],
-        what :func:`_marker_geometry` rotates in one product), sizes (M,) [m], textures."""
+        what :func:`marker_geometry` rotates in one product), sizes (M,) [m], textures."""
         cached, data = self._marker_cache
         if data is not None and len(cached) == len(markers):
             same = list(map(operator.is_, cached, markers))
@@ -973,11 +496,11 @@ class SceneRenderer:
         """For each of k cameras (``R_cw`` (k, 3, 3), ``t_cw`` (k, 3)), the warps that draw
         ``markers``, far to near: ``(texture level, H (3, 3), ROI size, ROI box)``.
 
-        One vectorised pass over all cameras and markers (:func:`_marker_geometry`); only the
+        One vectorised pass over all cameras and markers (:func:`marker_geometry`); only the
         far-to-near order and the lists are built here."""
         W, H = self._size
         points, size, tex = self._stacked(markers)
-        keep, box, li, Hm, depth = _marker_geometry(
+        keep, box, li, Hm, depth = marker_geometry(
             R_cw, t_cw, points, size, self._K, W, H, self.textures._sizes_f, _NEAR
         )
         out = []

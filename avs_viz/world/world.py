@@ -12,14 +12,14 @@ true image Jacobian) that are never fed back to the controller.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import NamedTuple
 
 import numpy as np
 
 from ..config import WorldConfig
-from ..interface import JointLimits
+from ..interface import JointLimits, StepCheck
 from .camera import PinholeCamera, StereoRig, inv_T, make_T, project_cw, world_to_cam
 from .lens import distort_px
+from .markers import BackgroundPlane, Marker
 from .paths import LinePath
 from .plant import JointPlant, PlantStep, exposure_times
 from .robot import Arm
@@ -99,22 +99,6 @@ def make_path(
 
 
 # ---------------------------------------------------------------------------- world
-class StepCheck(NamedTuple):
-    """The last command :meth:`World.step` was given, measured before the world's clamps.
-
-    Attributes:
-        finite: the command had the arm's shape and only finite values (else it was ignored).
-        speed_frac: ``max_i |u_i| / v_i``, the command's speed as a fraction of the joint's
-            velocity limit; above 1 the world clipped it.
-        excess_rad: how far ``theta + u T`` would have left the joint limits [rad]; 0 when
-            inside, above 0 when the world stopped a joint at its limit.
-    """
-
-    finite: bool = True
-    speed_frac: float = 0.0
-    excess_rad: float = 0.0
-
-
 @dataclass(frozen=True)
 class Projection:
     """Where everything projects at one instant (truth)."""
@@ -452,15 +436,11 @@ class World:
     # ------------------------------------------------------------------ rendering
     def background_plane(self):
         """A large cluttered wall behind the scene, facing the rig."""
-        from .render import BackgroundPlane
-
         p0 = self.T_world_rig0[:3, 3]
         return BackgroundPlane(p0 + 3.2 * self.forward, -self.forward, self.up, 12.0, 9.0)
 
     def static_markers(self) -> list:
         """Landmark and calibration markers (they never move), facing the rig's start position."""
-        from .render import Marker
-
         p0 = self.T_world_rig0[:3, 3]
         out = []
         for kind, pts in (("landmark", self.landmarks), ("calibration", self.calibration)):
@@ -488,8 +468,6 @@ class World:
         return out
 
     def target_marker(self):
-        from .render import Marker
-
         p = self.target_position()
         size = self.config.target_size
         if self._target_marker is None or self._target_marker.size != size:

@@ -1,0 +1,40 @@
+"""The one door from a run's settings to a world: :func:`make_world`.
+
+The run loop (:class:`~avs_viz.sim.Simulation`) builds its world here and from then on talks
+to it through :class:`avs_viz.interface.World` only; a second world (MuJoCo) is one more
+branch here, chosen by a setting, and neither the run loop nor the controller changes.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+
+import numpy as np
+
+from ..config import RunConfig
+from ..interface import World
+from .kinematic import KinematicWorld
+
+
+def usable_cores() -> int:
+    """The cores this process may run on."""
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def make_world(run: RunConfig, seeds: Sequence[np.random.SeedSequence], camera_thread: bool | None = None) -> World:
+    """The world of ``run``: today the kinematic one (:class:`~avs_viz.world.kinematic.KinematicWorld`).
+
+    Args:
+        run: the run's settings (its ``plant_delay_s`` resolved, or ``None``: the controller's
+            latency is the true delay).
+        seeds: the run's five child seed sequences, ``SeedSequence(run.seed).spawn(5)``.
+        camera_thread: render vision: the right camera on a second thread; default: when this
+            process may use more than one core (the numbers are the same either way).
+    """
+    if camera_thread is None:
+        camera_thread = run.world.vision == "render" and usable_cores() > 1
+    c = run.controller
+    return KinematicWorld(
+        run.world, seeds, seed=run.seed, dt=c.dt, latency_ticks=c.latency_ticks, camera_thread=bool(camera_thread)
+    )
