@@ -95,13 +95,12 @@ def run_fault(fault: Fault, base: RunConfig) -> tuple[FaultReport, Simulation]:
 def fault_report(fault: Fault, sim: Simulation) -> FaultReport:
     """What the user was told, what the arm was commanded and how tracking recovered, from
     a finished run's records."""
-    w = sim.world
     t0 = sim.exploration_ticks * sim.dt
     recs = [r for r in sim.records if r.phase == "track"]
     t = np.array([r.t - t0 for r in recs])
     err = np.array([r.error_px for r in recs])
     U = np.array([r.u for r in sim.records])
-    vmax = w.arm.velocity_limit
+    vmax = sim.world.joint_limits().velocity  # the spec sheet: any world has one
     before = err[(t >= 1.0) & (t < fault.start)]
     baseline = float(before.mean()) if before.size else float("nan")
     after = t >= fault.start

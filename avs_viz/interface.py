@@ -13,14 +13,11 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
-from typing import TYPE_CHECKING, NamedTuple, Protocol, runtime_checkable
+from typing import Any, NamedTuple, Protocol, runtime_checkable
 
 import numpy as np
 
 from .errors import ConfigError
-
-if TYPE_CHECKING:
-    from .config import WorldConfig
 
 
 @dataclass(frozen=True)
@@ -208,11 +205,12 @@ class World(Protocol):
         """Tracking begins: the target starts along its path (a real target ignores it)."""
         ...
 
-    def apply(self, config: WorldConfig) -> None:
+    def apply(self, config: Any) -> None:
         """Take new world settings between ticks (the demo's live changes: path, speed,
-        noise, plant, frame drops, ...). ``config`` is validated; a world takes what it
-        models and ignores the rest. Raises ``ConfigError`` and changes nothing when a
-        change cannot be made now."""
+        noise, plant, frame drops, ...): ``config`` is the run's whole, validated
+        :class:`~avs_viz.config.WorldConfig` (this module knows no configuration, hence
+        ``Any``). A world takes what it models and ignores the rest; it raises
+        ``ConfigError`` and changes nothing when a change cannot be made now."""
         ...
 
     def images(self) -> tuple[np.ndarray, np.ndarray] | None:

@@ -238,7 +238,7 @@ def capture(vision: str, ticks: int, warm: int = 15, seed: int = 0) -> Capture:
     for _ in range(warm):
         sim.tick()
     cap = Capture(vision, sim, ticks)
-    w, ctrl, vis = sim.world, sim.controller, sim.vision
+    w, ctrl, vis = sim.world.truth, sim.controller, sim.world.vision
     counters = {
         "controller.step": _Counter(ctrl, "step", lambda obs: (_clean_copy(ctrl), obs)),
         "arm.fk": _Counter(w.arm, "fk", lambda q: np.array(q, dtype=float)),
@@ -402,7 +402,7 @@ def controller_rows(cap: Capture, repeats: int) -> list[Row]:
 
 def world_rows(cap: Capture, repeats: int) -> list[Row]:
     """The world's side of a tick: arm kinematics and the truth the metrics need."""
-    v, w = cap.vision, cap.sim.world
+    v, w = cap.vision, cap.sim.world.truth
     rows = [
         make_row(
             f"{v}/fk",
@@ -433,7 +433,7 @@ def world_rows(cap: Capture, repeats: int) -> list[Row]:
             make_row(
                 f"{v}/measure",
                 "geometric vision: measure (projection + noise)",
-                time_calls(lambda _: cap.sim.vision.measure(), [0] * (4 * k), repeats),
+                time_calls(lambda _: cap.sim.world.vision.measure(), [0] * (4 * k), repeats),
                 cap.counts.get("vision.measure"),
             )
         )
@@ -444,7 +444,7 @@ def render_rows(cap: Capture, repeats: int) -> list[Row]:
     """Rendering both images and template tracking (render vision)."""
     from avs_viz.world.camera import inv_T
 
-    vis = cap.sim.vision
+    vis = cap.sim.world.vision
     r = vis.renderer
     rng = np.random.default_rng(1)
     ins = cap.render_inputs
@@ -517,7 +517,7 @@ def render_rows(cap: Capture, repeats: int) -> list[Row]:
 def measure_row(cap: Capture, repeats: int) -> Row:
     """Both cameras as a tick measures them, on the captured run's last state (run after the
     tick rows: the repeated measurements leave the world where it was)."""
-    vis = cap.sim.vision
+    vis = cap.sim.world.vision
     how = "the right one on a second thread" if vis.camera_thread else "one after the other (one usable core)"
     n = max(1, cap.ticks // 2)
     return make_row(
@@ -950,7 +950,7 @@ def lever_rows(cap: Capture, repeats: int, radii=(10, 20, 30)) -> list[Row]:
     from avs_viz.world.render import SceneRenderer
 
     rows = []
-    vis, w = cap.sim.vision, cap.sim.world
+    vis, w = cap.sim.world.vision, cap.sim.world.truth
     # whole images of the captured poses (the simulation draws only its search windows)
     full = [vis.renderer.render(T, m) for T, m in cap.render_inputs]
     gray0 = to_gray(full[0])

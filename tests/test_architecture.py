@@ -87,6 +87,13 @@ def test_tracker_and_interface_know_no_truth():
         assert not violations(source, f"avs_viz.{name}", own, {"numpy", "cv2"}), name
 
 
+def test_the_run_loop_reaches_the_world_through_its_factory_alone():
+    """``sim`` talks to :class:`avs_viz.interface.World`: of ``avs_viz.world`` it imports the
+    factory that builds the default world, nothing else (not the world, plant or sensors)."""
+    world = {n for n in imports_of((PKG / "sim.py").read_text(), "avs_viz.sim") if n.startswith("avs_viz.world")}
+    assert world == {"avs_viz.world.factory"}
+
+
 def test_viser_is_imported_by_the_demo_alone_and_numba_nowhere():
     for module, source in list(modules()) + [m for sub in ("controller", "world", "viz") for m in modules(sub)]:
         roots = {n.split(".")[0] for n in imports_of(source, module)}

@@ -205,9 +205,9 @@ def test_the_run_pools_the_exploration_poses_into_the_rigs_true_fundamental_matr
     """Noise-free marks, seed 0 (any: the geometry is exact): the run's F is the rig's to
     rounding, and it came from the start pose plus one view per exploration tick."""
     sim = explored(0.0, 0)
-    w = sim.world
+    w = sim.world.truth
     F_true = true_fundamental(w.camera.K, *w.camera_poses())
-    sim.world.step(np.full(w.n_joints, 0.3))  # the rig is rigid: another pose, the same F
+    w.step(np.full(w.n_joints, 0.3))  # the rig is rigid: another pose, the same F
     np.testing.assert_allclose(true_fundamental(w.camera.K, *w.camera_poses()), F_true, atol=1e-12)
     F = sim.controller.rectifier.F
     np.testing.assert_allclose(F * np.sign((F * F_true).sum()), F_true, atol=1e-10)
@@ -222,7 +222,7 @@ def test_at_2px_the_pooled_epipolar_geometry_is_the_true_one_within_the_noise():
     for seed in range(5):
         sim = explored(2.0, seed)
         rect = sim.controller.rectifier
-        left, right = true_marks(sim.world)
+        left, right = true_marks(sim.world.truth)
         d = sampson_distance(rect.F, left, right)
         assert np.median(d) < 0.5 and d.max() < 2.0, seed
         assert rect.row_residual(left, right).max() < 3.5, seed

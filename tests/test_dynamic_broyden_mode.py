@@ -62,7 +62,7 @@ def test_fed_forward_velocity_points_where_the_target_moves():
     sim = Simulation(run(mode="dynamic-broyden", speed_mm_s=600.0, duration=3.0))
     uncalibrated(sim)
     sim.run()
-    w = sim.world
+    w = sim.world.truth
     cos = []
     for _ in range(30):
         sim.tick()

@@ -60,7 +60,7 @@ def test_landmarks_lost_for_2_s_in_rendered_images_are_found_again():
     rep, sim = run_fault(FAULTS[1], _base("render"))
     _check_arm(rep)
     assert rep.recovery_s is not None and rep.recovery_s < 1.5
-    assert sim.vision.left.ok.all() and sim.vision.right.ok.all()
+    assert sim.world.vision.left.ok.all() and sim.world.vision.right.ok.all()
     assert sim.controller.status.landmarks_used == 12
 
 
@@ -178,7 +178,7 @@ def test_a_command_past_a_joint_limit_or_a_speed_limit_is_reported():
     above its velocity limit) is counted, though the world keeps the joints within limits."""
     fault = FAULTS[0]
     sim = fault_simulation(fault, _base())
-    w = sim.world
+    w = sim.world.truth
     v = w.arm.velocity_limit
     u = np.zeros(w.n_joints)
     u[0] = 0.8 * v[0]  # [rad/s]: joint 0 reaches its limit within (upper - q0) / u[0] s

@@ -23,8 +23,8 @@ from avs_viz.config import LIVE_SETTINGS, PLANT_PRESETS, RunConfig, WorldConfig,
 from avs_viz.errors import ConfigError
 from avs_viz.sim import Simulation
 from avs_viz.world.camera import PinholeCamera
-from avs_viz.world.plant import exposure_times
 from avs_viz.world.markers import Marker
+from avs_viz.world.plant import exposure_times
 from avs_viz.world.render import SceneRenderer
 from avs_viz.world.world import World
 
@@ -144,8 +144,8 @@ def test_the_distorted_projection_equals_cv2_project_points():
     assert np.abs(p.landmarks_left - pin.landmarks_left).max() > 1.0
     # the calibration sees the distorted marks too (geometric vision, no noise)
     sim = Simulation(_geo(distortion_k1=k1, noise_px=0.0), camera_thread=False)
-    left, _ = sim.vision.calibration_points()
-    pw = sim.world.project()
+    left, _ = sim.world.vision.calibration_points()
+    pw = sim.world.truth.project()
     np.testing.assert_allclose(
         left,
         np.vstack([pw.landmarks_left, pw.calibration_left])[
@@ -188,10 +188,10 @@ def test_exposed_windows_equal_the_whole_image_inside_them():
     sim.explore()
     for _ in range(5):
         sim.tick()
-    v, r = sim.vision, sim.vision.renderer
+    v, r = sim.world.vision, sim.world.vision.renderer
     markers, _ = v._scene()
     left, _ = v._exposure_views(markers)
-    wins = v.left.windows((sim.world.camera.width, sim.world.camera.height))
+    wins = v.left.windows(sim.world.image_size)
     part, whole = r.exposed(left, -0.08, 0, wins), r.exposed(left, -0.08, 0)
     for x0, y0, x1, y1 in wins:
         x0, y0 = max(x0, 0), max(y0, 0)
@@ -236,7 +236,7 @@ def test_geometric_vision_sees_the_exposure_midpoint():
     sim.explore()
     for _ in range(10):
         sim.tick()
-    w = sim.world
+    w = sim.world.truth
     obs = sim.observe()
     # the target half an exposure ago, with the joints there (from the plant), projected here
     q_mid = w.exposure_state(1)[0][0]
@@ -249,7 +249,7 @@ def test_geometric_vision_sees_the_exposure_midpoint():
 def test_frame_drops_reach_neither_the_tracker_nor_the_controller():
     sim = Simulation(_geo(frame_drop=0.3), camera_thread=False)
     calls = {"measure": 0, "step": 0}
-    measure, step = sim.vision.measure, sim.controller.step
+    measure, step = sim.world.vision.measure, sim.controller.step
 
     def counting_measure():
         calls["measure"] += 1
@@ -259,12 +259,12 @@ def test_frame_drops_reach_neither_the_tracker_nor_the_controller():
         calls["step"] += 1
         return step(obs)
 
-    sim.vision.measure, sim.controller.step = counting_measure, counting_step
+    sim.world.vision.measure, sim.controller.step = counting_measure, counting_step
     held, after_drop = [], False
     for _ in range(100):
         rec = sim.tick()
         if after_drop:  # no command came from the lost pair: with a 1-tick delay nothing switches now
-            held.append(sim.world.last_plant_step.switches == 0)
+            held.append(sim.world.truth.last_plant_step.switches == 0)
         after_drop = rec.dropped
     dropped = sum(r.dropped for r in sim.records)
     assert dropped > 0
@@ -272,7 +272,7 @@ def test_frame_drops_reach_neither_the_tracker_nor_the_controller():
     assert all(held)
     assert all(np.isnan(r.u).all() for r in sim.records if r.dropped)
     # the other random streams are untouched: the same seed without drops draws the same scene
-    assert np.array_equal(sim.world.landmarks, Simulation(_geo(), camera_thread=False).world.landmarks)
+    assert np.array_equal(sim.world.truth.landmarks, Simulation(_geo(), camera_thread=False).world.truth.landmarks)
 
 
 # ---------------------------------------------------------------------------- live settings
@@ -310,12 +310,12 @@ def test_a_live_change_of_each_hardware_setting(name):
     sim.explore()
     for _ in range(5):
         sim.tick()
-    before, q = sim.run_config, sim.world.q.copy()
+    before, q = sim.run_config, sim.world.truth.q.copy()
     with pytest.raises(ConfigError):
         sim.apply(**{name: BAD[name]})  # 0.5 m/s^2 cannot reach 600 mm/s on +-0.3 m
     assert sim.run_config == before and sim.world.config == before.world
     sim.apply(**{name: GOOD[name]})
-    w = sim.world
+    w = sim.world.truth
     if name == "plant":
         for k, v in plant_preset("paper").items():
             assert getattr(w.config, k) == v
@@ -327,7 +327,7 @@ def test_a_live_change_of_each_hardware_setting(name):
     p0 = w.target_position()
     for _ in range(10):
         sim.tick()
-    assert np.isfinite(sim.world.q).all() and not np.array_equal(sim.world.q, q)
+    assert np.isfinite(w.q).all() and not np.array_equal(w.q, q)
     if name == "target_accel":  # the line, retimed where the target was, now at 4 m/s^2
         assert type(w.path).__name__ == "LinePath" and w.path.accel == 4.0
         assert np.linalg.norm(w.target_position() - p0) < 10 * DT * 0.6 + 1e-9

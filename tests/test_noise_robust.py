@@ -93,7 +93,7 @@ def test_the_exploration_goes_on_until_the_jacobian_is_known(noise_px, lag_s):
     sim = Simulation(run)
     sim.explore()
     ctrl = sim.controller
-    J_true = sim.world.true_jacobian()
+    J_true = sim.world.truth.true_jacobian()
     err = np.linalg.norm(ctrl.J - J_true) / np.linalg.norm(J_true)
     cycles = ctrl._cycles
     if noise_px == 0:

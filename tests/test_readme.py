@@ -30,7 +30,7 @@ def test_the_controller_example_takes_pixels_from_any_source():
 
     sim = Simulation(RunConfig(duration=2.0, seed=0).with_(vision="geometric"))
     limits = sim.world.joint_limits()
-    marks_left, marks_right = sim.vision.calibration_points()
+    marks_left, marks_right = sim.world.calibration_marks()
     obs = sim.observe()
     ns = dict(
         lower=limits.lower,

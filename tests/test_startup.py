@@ -144,7 +144,7 @@ def test_render_vision_finds_the_marks_at_the_current_pose():
     are where the marks truly project at the pose of each view (the template trackers follow
     them), within the tracker's error, and not at the start pose's pixels."""
     sim = Simulation(RunConfig(duration=2.0, seed=1), camera_thread=False)
-    w = sim.world
+    w = sim.world.truth
     while not sim.tracking:
         p = w.project()  # the pose of this tick's view (the arm moves after it)
         ok = np.concatenate([p.landmarks_visible, p.calibration_visible])
@@ -167,8 +167,8 @@ def test_a_full_view_list_keeps_the_exploration_views_also_with_lost_frames(monk
     monkeypatch.setattr(
         sim.controller, "calibrate_views", lambda views, **kw: (_ for _ in ()).throw(RectificationError("refused"))
     )
-    gathered, real = [sim.calibration_views[0]], sim.vision.calibration_points
-    monkeypatch.setattr(sim.vision, "calibration_points", lambda *a: gathered.append(real(*a)) or gathered[-1])
+    gathered, real = [sim.calibration_views[0]], sim.world.vision.calibration_points
+    monkeypatch.setattr(sim.world.vision, "calibration_points", lambda *a: gathered.append(real(*a)) or gathered[-1])
     n_explore = None
     while len(gathered) < 150:
         sim.tick()
@@ -191,8 +191,8 @@ def test_an_exploration_longer_than_half_the_view_list_leaves_room_for_new_views
     monkeypatch.setattr(
         sim.controller, "calibrate_views", lambda views, **kw: (_ for _ in ()).throw(RectificationError("refused"))
     )
-    gathered, real = [sim.calibration_views[0]], sim.vision.calibration_points
-    monkeypatch.setattr(sim.vision, "calibration_points", lambda *a: gathered.append(real(*a)) or gathered[-1])
+    gathered, real = [sim.calibration_views[0]], sim.world.vision.calibration_points
+    monkeypatch.setattr(sim.world.vision, "calibration_points", lambda *a: gathered.append(real(*a)) or gathered[-1])
     sim.explore()
     assert len(gathered) > 20  # the exploration alone overfilled the list
     at_start = list(sim.calibration_views)

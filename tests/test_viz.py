@@ -121,7 +121,7 @@ def test_scene_shows_the_true_arm_and_camera_poses(app):
     app.request("run", on=False)
     assert wait_until(lambda: not app.applied_settings()["running"])
     time.sleep(0.1)  # the tick in flight, if any, has finished
-    w = app.sim.world
+    w = app.sim.world.truth
     arm = app.scene.arm
     for name, T in zip(arm._moving, w.arm.frame_poses(w.q, arm._moving)):
         np.testing.assert_allclose(_world_pose(arm, name), T, atol=1e-6)
@@ -186,10 +186,10 @@ def test_compare_runs_the_other_mode_on_the_same_target(app):
     a, b = app.sim, app.sim2
     assert a.tick_count == b.tick_count
     assert a.exploration_ticks == b.exploration_ticks > 0
-    np.testing.assert_array_equal(a.world.target_position(), b.world.target_position())
-    assert not np.allclose(a.world.q, b.world.q)  # two controllers, two arms
+    np.testing.assert_array_equal(a.world.truth.target_position(), b.world.truth.target_position())
+    assert not np.allclose(a.world.truth.q, b.world.truth.q)  # two controllers, two arms
     # paused, both arms show their true pose (running, the compared one moves every 3rd tick)
-    for arm, w in ((app.scene.arm, a.world), (app.scene.ghost, b.world)):
+    for arm, w in ((app.scene.arm, a.world.truth), (app.scene.ghost, b.world.truth)):
         for name, T in zip(arm._moving, w.arm.frame_poses(w.q, arm._moving)):
             np.testing.assert_allclose(_world_pose(arm, name), T, atol=1e-6)
     # the main mode becoming the compared one swaps them
@@ -359,7 +359,7 @@ def test_the_compared_simulation_in_its_process_runs_as_one_in_this_process():
 
     run = _run(mode="conventional")
     here = Simulation(run)
-    there = RemoteSimulation(run, arm=here.world.arm).wait_ready()
+    there = RemoteSimulation(run, arm=here.world.truth.arm).wait_ready()
     try:
         assert there.run_config == here.run_config and there.alive
         for i in range(80):
@@ -378,8 +378,8 @@ def test_the_compared_simulation_in_its_process_runs_as_one_in_this_process():
             here.exploration_ticks,
             here.tracking,
         ) and there.tracking
-        np.testing.assert_array_equal(there.world.q, here.world.q)
-        np.testing.assert_array_equal(there.world.target_position(), here.world.target_position())
+        np.testing.assert_array_equal(there.world.truth.q, here.world.truth.q)
+        np.testing.assert_array_equal(there.world.truth.target_position(), here.world.truth.target_position())
         assert there.run_config == here.run_config
     finally:
         there.close()
@@ -413,7 +413,9 @@ def test_compare_on_off_and_reset_start_and_end_the_child_process():
             else:
                 assert isinstance(loop.sim2, RemoteSimulation) and loop.sim2.alive
                 assert loop.sim2.tick_count == loop.sim.tick_count == 5  # started together
-                np.testing.assert_array_equal(loop.sim2.world.target_position(), loop.sim.world.target_position())
+                np.testing.assert_array_equal(
+                    loop.sim2.world.truth.target_position(), loop.sim.world.truth.target_position()
+                )
                 pids.append(loop.sim2._proc.pid)
             current = None if loop.sim2 is None else loop.sim2._proc.pid
             assert all(gone(p) for p in pids if p != current)  # a replaced or switched-off child has ended

@@ -428,18 +428,18 @@ OBS_FIELDS = (
 def run_render(n_ticks, sync=False, camera_thread=True):
     sim = Simulation(RunConfig(duration=2.0, seed=3).with_(vision="render"), camera_thread=camera_thread)
     if sync:
-        sim.vision._pool = SyncExecutor()
+        sim.world.vision._pool = SyncExecutor()
     obs, cmds = [], []
     try:
         for _ in range(n_ticks):
             rec = sim.tick()
             obs.append(sim.last_observation)
             cmds.append(rec.u.copy())
-        images = tuple(im.copy() for im in sim.vision.images)
-        pool = sim.vision._pool
+        images = tuple(im.copy() for im in sim.world.vision.images)
+        pool = sim.world.vision._pool
         phase = sim.controller.phase
     finally:
-        sim.vision.close()
+        sim.world.vision.close()
     return obs, cmds, images, pool, phase
 
 

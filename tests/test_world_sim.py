@@ -44,7 +44,7 @@ def test_observation_fields_are_only_pixels_joints_and_time():
 def test_observations_do_not_alias_world_state():
     sim = Simulation(_geo(noise_px=0.0))
     obs = sim.observe()
-    w = sim.world
+    w = sim.world.truth
     for arr in (
         obs.theta,
         obs.target_left,
@@ -214,7 +214,7 @@ def test_live_changes_are_validated_before_anything_changes():
     # a latency change is only what the controller assumes: the world's true delay stays (its own
     # setting, plant_delay_s), the controller keeps that many of its commands in flight
     sim.explore()
-    delay = sim.world.plant.delay_s
+    delay = sim.world.truth.plant.delay_s
     assert delay == sim.run_config.controller.latency_ticks * sim.dt
     for ticks in (3, 1, 0, 2):
         for _ in range(5):
@@ -222,9 +222,9 @@ def test_live_changes_are_validated_before_anything_changes():
         sim.apply(latency_ticks=ticks)
         sim.tick()
         assert len(sim.controller._pending) == ticks
-        assert sim.world.plant.delay_s == delay == sim.run_config.world.plant_delay_s
+        assert sim.world.truth.plant.delay_s == delay == sim.run_config.world.plant_delay_s
     sim.apply(plant_delay_s=0.05)
-    assert sim.world.plant.delay_s == 0.05
+    assert sim.world.truth.plant.delay_s == 0.05
 
 
 @pytest.mark.parametrize("path", ["line", "circle", "eight", "random"])

@@ -70,7 +70,8 @@ class ExactSimulation(Simulation):
     """Calibrates from the marks' noise-free projections at the start pose (the truth)."""
 
     def calibrate(self) -> bool:
-        p = self.world.project(q=self.world.q0)
+        truth = self.world.truth
+        p = truth.project(q=truth.q0)
         ok = np.concatenate([p.landmarks_visible, p.calibration_visible])
         left = np.vstack([p.landmarks_left, p.calibration_left])[ok]
         rect = self.controller.calibrate(left, np.vstack([p.landmarks_right, p.calibration_right])[ok])
@@ -118,7 +119,7 @@ def run_one(job: tuple) -> dict:
         "lost": bool(res.lost),
         "uncalibrated_ticks": int(res.uncalibrated_ticks),
         "residual": None if not np.isfinite(residual) else float(residual),
-        "posture_rad": float(np.abs(sim.world.q - sim.world.q0).max()),
+        "posture_rad": float(np.abs(sim.world.truth.q - sim.world.truth.q0).max()),
         "error": None,
     }
 

@@ -164,7 +164,7 @@ def run_replay(speed: float, seed: int = 0, duration: float = 20.0) -> dict:
     rows = {name: {"j": [], "v": []} for name in ests}
     conv_j, v_norm, ranks, window = [], [], [], []
     prev = None
-    w = sim.world
+    w = sim.world.truth
     for k in range(int(round(duration / T))):
         obs = sim.observe()
         J_true = w.true_jacobian()
