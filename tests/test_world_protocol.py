@@ -6,6 +6,9 @@ plain numpy (``tests/_gantry.py``) plugs in without touching ``sim`` or the cont
 what a world gives the run are copies.
 """
 
+import re
+from pathlib import Path
+
 import numpy as np
 import pytest
 from _gantry import GantryWorld
@@ -78,6 +81,20 @@ def test_a_numpy_world_plugs_in_without_touching_sim_or_the_controller(mode):
         x = np.concatenate(world.project(world.target()))
         errors.append(np.hypot(*(x - sim.controller.x_od)[:2]))
     assert np.mean(errors) < 1.0 and max(errors) < 2.0
+
+
+def test_the_design_docs_minimal_world_runs():
+    """The example of ``docs/design.md`` ("Connecting your own arm and cameras") as written."""
+    text = (Path(__file__).resolve().parents[1] / "docs" / "design.md").read_text()
+    section = text[text.index("## Connecting your own arm and cameras") :]
+    blocks = re.findall(r"```python\n(.*?)```", section, re.S)
+    ns: dict = {}
+    exec(compile(blocks[1], "design.md", "exec"), ns)  # the class
+    exec(compile(blocks[2].replace("duration=4.0", "duration=2.0"), "design.md", "exec"), ns)  # the run
+    assert isinstance(ns["world"], World) and ns["result"].mean_error_px != ns["result"].mean_error_px
+    assert ns["result"].to_json()["mean_error_px"] is None and ns["result"].calibration_views > 0
+    x = np.concatenate(ns["world"].project(ns["world"].target()))
+    assert np.abs(x - ns["sim"].controller.x_od).max() < 2.0
 
 
 @pytest.mark.parametrize("vision", ["geometric", "render"])

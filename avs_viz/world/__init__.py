@@ -1,6 +1,10 @@
 """The simulated world, the only code that holds the ground truth.
 
-``camera`` (pinhole cameras and the stereo rig), ``robot`` (the arm through Pinocchio),
-``world`` (arm, rig, marks, target paths), ``render`` (the scene as images), ``sensors``
-(geometric and rendered vision).
+``camera`` (pinhole cameras and the stereo rig), ``lens`` (radial distortion), ``robot``
+(the arm through Pinocchio), ``paths`` (the line with finite reversals), ``plant`` (the
+drives, the delay queue, lost frames), ``world`` (arm, rig, marks, target paths: the truth),
+``markers`` (the scene's objects), ``textures`` (their textures), ``homography`` (where they
+land in an image), ``render`` (the renderer), ``sensors`` (geometric and rendered vision),
+``kinematic`` (all of it behind :class:`avs_viz.interface.World`) and ``factory``
+(:func:`~avs_viz.world.factory.make_world`, the run loop's one door in).
 """
