@@ -4,7 +4,8 @@
 (the arm through Pinocchio), ``paths`` (the line with finite reversals), ``plant`` (the
 drives, the delay queue, lost frames), ``world`` (arm, rig, marks, target paths: the truth),
 ``markers`` (the scene's objects), ``textures`` (their textures), ``homography`` (where they
-land in an image), ``render`` (the renderer), ``sensors`` (geometric and rendered vision),
-``kinematic`` (all of it behind :class:`avs_viz.interface.World`) and ``factory``
-(:func:`~avs_viz.world.factory.make_world`, the run loop's one door in).
+land in an image), ``noise`` (the sensor noise bank), ``render`` (the renderer),
+``sensors`` (geometric and rendered vision), ``kinematic`` (all of it behind
+:class:`avs_viz.interface.World`) and ``factory`` (:func:`~avs_viz.world.factory.make_world`,
+the run loop's one door in).
 """

@@ -12,7 +12,7 @@ front of a large textured background plane. Each camera image is built from
    pre-blurred against aliasing). ``BORDER_TRANSPARENT`` makes the warp composite in place
    with the bilinearly warped coverage of the texture square as alpha: anti-aliased edges,
    exactly the premultiplied-alpha blend with a warped mask (checked in the tests),
-3. Gaussian sensor noise taken from a pre-computed noise bank at an offset drawn from the
+3. Gaussian sensor noise taken from a pre-computed noise bank (:mod:`~avs_viz.world.noise`) at an offset drawn from the
    caller's ``numpy.random.Generator`` (deterministic for a seed, ~0.1 ms per image).
 
 The geometry of both (the plane's homography and mip level, each marker's box, level and
@@ -38,6 +38,7 @@ from .camera import PinholeCamera
 from .homography import background_geometry, marker_geometry, texture_to_plane
 from .lens import undistort_px
 from .markers import BackgroundPlane, Marker
+from .noise import NoiseBank
 from .textures import MarkerTextures, clutter_texture
 
 _NEAR = 0.01  # [m] markers with a corner closer than this to the camera plane are skipped
@@ -107,10 +108,8 @@ class SceneRenderer:
         noise_frames: int = 4,
         gray: bool = False,
     ):
-        if not (np.isfinite(image_noise_gray) and image_noise_gray >= 0):
-            raise ConfigError(f"image_noise_gray must be >= 0, got {image_noise_gray}")
-        if noise_frames < 2:
-            raise ConfigError(f"noise_frames must be >= 2, got {noise_frames}")
+        #: the sensor noise (:class:`~avs_viz.world.noise.NoiseBank`)
+        self.noise = NoiseBank((camera.width, camera.height), 1 if gray else 3, image_noise_gray, seed, noise_frames)
         if background_downscale not in (1, 2, 4):
             raise ConfigError(f"background_downscale must be 1, 2 or 4, got {background_downscale}")
         if camera.width % background_downscale or camera.height % background_downscale:
@@ -139,8 +138,6 @@ class SceneRenderer:
         if self.gray:
             self._bg_levels = tuple(_gray_readonly(lv) for lv in self._bg_levels)
         self._gray_textures: dict[tuple[str, int], list[np.ndarray]] = {}
-        self._noise_frames = int(noise_frames)
-        self._noise: tuple[np.ndarray, np.ndarray] | None = None
         self._marker_cache: tuple = ((), None)
         self._bg_consts: tuple | None = None  # (plane, its frame, its corners, D K, A, rhs, level maps L)
 
@@ -194,7 +191,7 @@ class SceneRenderer:
         warps = self._marker_warps(R_cw, t_cw, markers) if len(markers) else [[] for _ in T_wc]
         backgrounds = self._backgrounds(R_cw, t_cw)
         if self.image_noise_gray > 0:
-            self._noise_bank()
+            self.noise.bank()
         return [(R_cw[i], t_cw[i], warps[i], backgrounds[i]) for i in range(len(T_wc))]
 
     def draw(self, view: tuple, noise_offset: int | None = None, windows=None) -> np.ndarray:
@@ -221,7 +218,7 @@ class SceneRenderer:
         img = self._draw_background(background, rects)
         self._draw_warps(img, warps)
         if noise_offset is not None:
-            self._add_noise_at(img, noise_offset, rects)
+            self.noise.add_at(img, noise_offset, rects)
         return img
 
     def exposed(
@@ -249,7 +246,7 @@ class SceneRenderer:
             img = acc.astype(np.uint8)
         img = self.distort(img, k1)  # the whole image: the markers drawn outside the windows stay in view
         if noise_offset is not None:
-            self._add_noise_at(img, noise_offset, None if windows is None else _disjoint(windows, *self._size))
+            self.noise.add_at(img, noise_offset, None if windows is None else _disjoint(windows, *self._size))
         return img
 
     def lens_sources(self, windows, k1: float, pad: int = 2) -> list[tuple[int, int, int, int]]:
@@ -300,57 +297,11 @@ class SceneRenderer:
 
     def draw_noise(self, rng: np.random.Generator) -> int:
         """Draw one image's sensor noise from ``rng`` (an offset into the noise bank)."""
-        if self.image_noise_gray <= 0:
-            return 0
-        W, H = self._size
-        return self._noise_offset(rng, self._channels * W * H)
-
-    def _noise_offset(self, rng: np.random.Generator, n: int) -> int:
-        """An offset into the noise bank for an image of ``n`` elements, drawn from ``rng``:
-        whole pixels, so each channel of a pixel gets the same noise."""
-        c = self._channels
-        return c * int(rng.integers(0, (self._noise_bank()[0].size - n) // c + 1))
+        return self.noise.draw(rng)
 
     def add_noise(self, img: np.ndarray, rng: np.random.Generator) -> None:
         """Add the sensor noise to ``img`` in place; the bank offset is drawn from ``rng``."""
-        if self.image_noise_gray <= 0:
-            return
-        pos, _ = self._noise_bank()
-        c = self._channels
-        if img.size > pos.size or img.shape[2:] != ((3,) if c == 3 else ()):
-            kind = "BGR" if c == 3 else "grey"
-            raise ConfigError(f"expected a {kind} image at most the camera's size, got {img.shape}")
-        self._add_noise_at(img, self._noise_offset(rng, img.size))
-
-    def _add_noise_at(self, img: np.ndarray, off: int, rects: list | None = None) -> None:
-        if self.image_noise_gray <= 0:
-            return
-        pos, neg = self._noise_bank()
-        n = img.size
-        shape = img.shape
-        p, q = pos[off : off + n].reshape(shape), neg[off : off + n].reshape(shape)
-        # Per element only one of pos/neg is non-zero, so two saturating uint8 ops are exact.
-        whole = [(slice(None), slice(None))]
-        for sl in whole if rects is None else [(slice(y0, y1), slice(x0, x1)) for x0, y0, x1, y1 in rects]:
-            roi = img[sl]
-            cv2.add(roi, p[sl], dst=roi)
-            cv2.subtract(roi, q[sl], dst=roi)
-
-    # -- noise ------------------------------------------------------------------------
-
-    def _noise_bank(self) -> tuple[np.ndarray, np.ndarray]:
-        """Positive and negative parts (flat uint8) of rounded N(0, sigma^2) samples, each
-        repeated for the 3 channels of a colour image."""
-        if self._noise is None:
-            W, H = self._size
-            n = self._noise_frames * W * H
-            z = np.random.default_rng([self.seed, 99991]).standard_normal(n, dtype=np.float32)
-            z = np.rint(z * np.float32(self.image_noise_gray))
-            np.clip(z, -255, 255, out=z)
-            if self._channels == 3:
-                z = np.repeat(z, 3)
-            self._noise = (np.maximum(z, 0).astype(np.uint8), np.maximum(-z, 0).astype(np.uint8))
-        return self._noise
+        self.noise.add(img, rng)
 
     # -- background -------------------------------------------------------------------
 
