@@ -97,10 +97,13 @@ class StepCheck(NamedTuple):
 @runtime_checkable
 class Truth(Protocol):
     """What a simulated world knows and a real one does not: read by the metrics and the
-    demo's drawing, never by the controller. Every array returned is a copy.
+    demo's drawing, never by the controller. Its methods return copies; ``q`` is the world's
+    own array (read it, never write it).
 
     A world without it (``World.truth is None``) runs the same; its run reports no error
-    metrics (``null``).
+    metrics (``null``). The demo draws a truth that also has the kinematic world's drawing
+    hooks (``arm``, ``camera``, ``static_markers()``, ``scene_markers()``, ``target_marker()``,
+    ``background_plane()``: :class:`avs_viz.world.world.World`); headless runs need only these.
     """
 
     @property
