@@ -195,6 +195,9 @@ ALIASES: dict[str, Entry] = {e.alias: e for e in SCHEMA.values() if e.alias}
 _BY_NAME: dict[str, list[Entry]] = {}
 for _e in SCHEMA.values():
     _BY_NAME.setdefault(_e.name, []).append(_e)
+#: settings that are the MuJoCo arm's own dynamics there: given explicitly with ``world.engine = "mujoco"``
+#: they are refused (a plant preset's values are left unused)
+MUJOCO_OWN = ("world.servo_tau_s", "world.accel_limit")
 #: The one setting that is no field: a scene file or preset (the lowest layer of settings).
 SCENE = "scene"
 
@@ -308,11 +311,20 @@ def resolve(*layers: Mapping, base: RunConfig | None = None) -> RunConfig:
             raise ConfigError(f"{where}: a scene cannot name another scene")
         stack.append((raw, where))
     stack += [(layer, "") for layer in layers]
+    explicit = set()  # paths given by a layer itself, not by a preset
     for settings, where in stack:
         vals, preset = _layer(settings, where)
         if preset is not None:
             values.update({f"world.{k}": v for k, v in plant_preset(preset).items()})
         values.update(vals)
+        explicit |= set(vals)
+    if values.get("world.engine", base.world.engine if base else "kinematic") == "mujoco":
+        own = sorted(explicit & set(MUJOCO_OWN))
+        if own:
+            raise ConfigError(
+                f"{', '.join(f'{p} ({SCHEMA[p].flag})' for p in own)}: with --world mujoco the arm's own dynamics "
+                "are the servo's lag and acceleration (their gains: world.mujoco_tau_s, world.mujoco_armature)"
+            )
     base = base or RunConfig()
     kw: dict[str, dict] = {"run": {}, "world": {}, "controller": {}}
     for path, v in values.items():

@@ -90,6 +90,14 @@ def test_tracker_and_interface_know_no_truth():
         assert not violations(source, f"avs_viz.{name}", own, {"numpy", "cv2"}), name
 
 
+def test_the_run_loop_reaches_the_world_through_its_factory_alone():
+    """``sim`` talks to :class:`avs_viz.interface.World`: it imports the factory that builds a
+    world from the settings (``avs_viz.worlds``), nothing of ``avs_viz.world`` (not the world,
+    plant or sensors)."""
+    names = imports_of((PKG / "sim.py").read_text(), "avs_viz.sim")
+    assert "avs_viz.worlds" in names and not {n for n in names if n.startswith("avs_viz.world.")}
+
+
 def test_viser_is_imported_by_the_demo_alone_and_numba_nowhere():
     for module, source in list(modules()) + [m for sub in ("controller", "world", "viz") for m in modules(sub)]:
         roots = {n.split(".")[0] for n in imports_of(source, module)}
@@ -99,7 +107,7 @@ def test_viser_is_imported_by_the_demo_alone_and_numba_nowhere():
 
 
 #: the library: what a user's own script or arm imports; it never needs the command line
-LIBRARY = ("interface", "config", "settings", "assets", "scene", "errors", "jsonout", "tracker", "sim")
+LIBRARY = ("interface", "config", "settings", "assets", "scene", "errors", "jsonout", "tracker", "sim", "worlds")
 LIBRARY_PACKAGES = ("controller", "world")
 NOT_IN_LIBRARY = {"avs_viz.cli", "avs_viz.experiments", "avs_viz.viz"}
 

@@ -17,6 +17,8 @@ from ..errors import ConfigError
 from ..settings import check_fields, parse_occlusion, setting
 from .lens import check_distortion
 
+#: the worlds a run can happen in: avs-viz's own (Pinocchio kinematics under the plant model) and MuJoCo's
+ENGINES = ("kinematic", "mujoco")
 PATHS = ("line", "circle", "eight", "random", "depth", "lissajous")
 VISIONS = ("render", "geometric")
 ARMS = ("panda", "ur5")
@@ -229,6 +231,25 @@ def _moving_landmark(text) -> dict:
 class WorldConfig:
     """The simulated truth: arm, rig, scene, target and vision (each field's meaning: its :func:`setting`)."""
 
+    engine: str = setting(
+        "kinematic",
+        help="the world the run happens in: kinematic (avs-viz's own: Pinocchio kinematics under the plant "
+        'model, its renderer) or mujoco (MuJoCo\'s dynamics, cameras and renderer; pip install -e ".[mujoco]"); '
+        "in mujoco the servo lag and the acceleration bound are the arm's own dynamics",
+        choices=ENGINES,
+        alias="world",
+        unset=True,
+    )
+    mujoco_tau_s: float = setting(
+        0.008,
+        help="mujoco: the joint velocity loops' time constant at the start posture (their gains)",
+        unit="s",
+        low=1e-4,
+        high=1.0,
+    )
+    mujoco_armature: float = setting(
+        0.1, help="mujoco: the rotor inertia assumed at every joint (the URDF gives none)", unit="kg m^2", low=0.0
+    )
     arm: str = setting(
         "panda",
         help="the robot arm: panda (7 joints, redundant like the paper's PA10) or ur5 (6 joints)",

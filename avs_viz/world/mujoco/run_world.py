@@ -6,7 +6,7 @@ time in, observations and calibration marks out, MuJoCo's :class:`MujocoWorld` a
 ``camera_poses()``) for the metrics only. It depends on no protocol class: it offers the
 methods, so a world factory can return it beside the kinematic world.
 
-Random streams, as the kinematic world's (children of ``SeedSequence(seed).spawn(5)``):
+Random streams, as the kinematic world's (children of ``SeedSequence(seed).spawn(6)``):
 ``0`` the layout (so the same seed gives the same scene), ``1`` the vision's noise and the start
 pose's calibration view, ``3`` the frame drops (one draw per image pair), ``4`` the later
 calibration views. Render vision's sensor-noise bank and the textures come from ``seed``.
@@ -19,10 +19,12 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..config import WorldConfig
 from ...errors import ConfigError
 from ...interface import JointLimits, Observation, TrackedFeatures
+from ..config import WorldConfig
 from ..plant import frame_dropped
+from ..robot import ARM_SPECS
+from ..scenario import FIXED, draw_scenario
 from ..sensors import GeometricVision
 from ..world import StepCheck
 from .drive import DriveConfig
@@ -37,7 +39,7 @@ class MujocoRunWorld:
 
     Args:
         config: the world's settings (exposure and lens distortion refused: not modelled).
-        seeds: the run's five child seed sequences (``SeedSequence(seed).spawn(5)``).
+        seeds: the run's child seed sequences (``SeedSequence(seed).spawn(6)``).
         seed: the run's seed (textures, the sensor-noise bank, a new path's random curve).
         dt: the period of a tick [s].
         latency_ticks: the controller's latency: the true delay when ``config.plant_delay_s`` is ``None``.
@@ -58,9 +60,13 @@ class MujocoRunWorld:
         principal: str = "project",
     ):
         #: the ground truth: metrics and drawing only
+        scenario = FIXED
+        if config.vary_scene:  # the scenario's own stream, the sixth child, as the kinematic world's
+            scenario = draw_scenario(np.random.default_rng(seeds[5]), len(ARM_SPECS[config.arm].q_seed))
         self.truth = MujocoWorld(
             config,
             np.random.default_rng(seeds[0]),
+            scenario=scenario,
             dt=dt,
             latency_ticks=latency_ticks,
             drive=drive,

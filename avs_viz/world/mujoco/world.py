@@ -20,10 +20,11 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from ..config import WorldConfig
 from ...errors import ConfigError
 from ...interface import JointLimits
 from ..camera import inv_T, world_to_cam
+from ..config import WorldConfig
+from ..scenario import FIXED, Scenario
 from ..world import StepCheck, World
 from .drive import DriveConfig
 from .plant import MujocoPlant, MujocoStep
@@ -56,10 +57,11 @@ class MujocoWorld(World):
         drive: DriveConfig | None = None,
         texture_seed: int = 0,
         principal: str = "project",
+        scenario: Scenario = FIXED,
     ):
         if config.exposure_s > 0.0 or config.distortion_k1 != 0.0:
             raise ConfigError("the MuJoCo world models neither the exposure nor lens distortion: set both to 0")
-        super().__init__(config, rng, dt=dt, latency_ticks=latency_ticks)
+        super().__init__(config, rng, dt=dt, latency_ticks=latency_ticks, scenario=scenario)
         del self.arm  # the layout's Pinocchio arm: never the truth here
         self.drive = DriveConfig() if drive is None else drive
         self.scene: Scene = build_scene(self, self.drive, texture_seed, principal)
