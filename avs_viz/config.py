@@ -17,7 +17,7 @@ A setting may also be named by its *alias*, the command line's flag (``speed`` f
 its bare field name where that is unique (``null_gain``). :data:`SCHEMA` lists them all
 (``python app.py --settings`` prints it). The precedence, lowest first:
 
-    defaults < scene < plant preset < study (or Python) settings < command-line flags
+    defaults < scene < presets (plant, controller) < study (or Python) settings < command-line flags
 
 (within one layer the preset first, then the layer's own values, so ``plant = "paper"`` with
 ``servo_lag = 20`` is the paper plant with a 20 ms lag). :func:`resolve` builds a validated
@@ -34,7 +34,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, fields, is_dataclass, replace
 
 from .assets import read_scene
-from .controller.config import ESTIMATORS, MIN_LANDMARKS, MODELS, MODES, ControllerConfig
+from .controller.config import CONTROLLER_PRESETS, ESTIMATORS, MIN_LANDMARKS, MODELS, MODES, ControllerConfig
 from .errors import ConfigError
 from .settings import Setting, check_fields, check_value, kind_of, parse_occlusion, parse_setting, parse_text, setting
 from .world.config import (
@@ -195,6 +195,17 @@ ALIASES: dict[str, Entry] = {e.alias: e for e in SCHEMA.values() if e.alias}
 _BY_NAME: dict[str, list[Entry]] = {}
 for _e in SCHEMA.values():
     _BY_NAME.setdefault(_e.name, []).append(_e)
+
+
+def _controller_preset(name: str) -> dict:
+    return {"controller.preset": name, **{f"controller.{k}": v for k, v in CONTROLLER_PRESETS[name].items()}}
+
+
+#: the settings that name a preset of others, and the paths and values each preset sets
+PRESETS = {
+    "world.plant": lambda name: {f"world.{k}": v for k, v in plant_preset(name).items()},
+    "controller.preset": _controller_preset,
+}
 #: settings that are the MuJoCo arm's own dynamics there: given explicitly with ``world.engine = "mujoco"``
 #: they are refused (a plant preset's values are left unused)
 MUJOCO_OWN = ("world.servo_tau_s", "world.accel_limit")
@@ -264,9 +275,9 @@ def _tuples(v):
 
 
 def _layer(settings: Mapping, where: str = "") -> tuple[dict, str | None]:
-    """``({path: value}, plant preset or None)`` of one layer of settings."""
+    """``({path: value}, [paths of the presets it names])`` of one layer of settings."""
     out: dict = {}
-    preset = None
+    presets = []
     prefix = f"{where}: " if where else ""
     for name, value in settings.items():
         if name == SCENE:
@@ -277,9 +288,9 @@ def _layer(settings: Mapping, where: str = "") -> tuple[dict, str | None]:
             raise ConfigError(f"{prefix}{err}") from None
         for k, v in vals.items():
             out[f"{e.owner}.{k}"] = v
-        if e.path == "world.plant":
-            preset = vals["plant"]
-    return out, preset
+        if e.path in PRESETS:
+            presets.append(e.path)
+    return out, presets
 
 
 def scene_settings(name_or_path) -> dict:
@@ -313,9 +324,9 @@ def resolve(*layers: Mapping, base: RunConfig | None = None) -> RunConfig:
     stack += [(layer, "") for layer in layers]
     explicit = set()  # paths given by a layer itself, not by a preset
     for settings, where in stack:
-        vals, preset = _layer(settings, where)
-        if preset is not None:
-            values.update({f"world.{k}": v for k, v in plant_preset(preset).items()})
+        vals, presets = _layer(settings, where)
+        for path in presets:  # a preset's values come before the layer's own
+            values.update(PRESETS[path](vals[path]))
         values.update(vals)
         explicit |= set(vals)
     if values.get("world.engine", base.world.engine if base else "kinematic") == "mujoco":
@@ -491,7 +502,7 @@ def format_schema() -> str:
     lines += [
         "",
         "Name a setting by its path, its alias (the flag's unit: --servo-lag in ms) or its unique field name.",
-        "Precedence: defaults < scene < plant preset < study settings < command-line flags (--set PATH=VALUE).",
+        "Precedence: defaults < scene < presets (plant, controller) < study settings < flags (--set PATH=VALUE).",
     ]
     return "\n".join(lines)
 

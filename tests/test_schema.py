@@ -128,7 +128,7 @@ def test_settings_lists_every_path_with_its_unit_range_default_and_alias():
             assert e.setting.unit in line
     row = next(ln for ln in lines if ln.startswith("world.servo_tau_s "))
     assert "--servo-lag [ms]" in row and "[0, 1]" in row
-    assert "defaults < scene < plant preset" in p.stdout
+    assert "defaults < scene < presets (plant, controller)" in p.stdout
 
 
 def test_the_papers_scene_runs_with_its_own_model():
@@ -195,3 +195,18 @@ def test_the_avs_viz_command_is_declared():
     from avs_viz.cli import main
 
     assert main(["settings"]) == 0
+
+
+def test_the_published_controller_is_a_preset_of_the_switches():
+    from avs_viz.controller.config import CONTROLLER_PRESETS
+
+    run = resolve({"controller": "published"})
+    c = run.controller
+    assert c.preset == "published"
+    for name, value in CONTROLLER_PRESETS["published"].items():
+        assert getattr(c, name) == value, name
+    assert (c.guard, c.drive_id, c.ff_filter, c.null_gain, c.damping) == (False, False, False, 0.0, 0.0)
+    # a setting given with the preset overrides it; ours is every default
+    assert resolve({"controller": "published", "null_gain": 1.0}).controller.null_gain == 1.0
+    assert resolve({"controller": "ours"}).controller == RunConfig().controller.__class__(preset="ours")
+    assert canonical({"controller": "published"}) == {"controller": "published", "seed": 0}

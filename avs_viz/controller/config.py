@@ -34,6 +34,14 @@ class ControllerConfig:
     acceleration is fed forward as well (``controller.control.servo_command``).
     """
 
+    preset: str = setting(
+        "ours",
+        help="the controller as a whole: ours (every addition on) or published (the paper's: the RLS "
+        "Jacobian estimate and eq. 29 alone, CONTROLLER_PRESETS); a setting given with it overrides the preset's",
+        choices=lambda: tuple(CONTROLLER_PRESETS),
+        alias="controller",
+        unset=True,
+    )
     mode: str = setting(
         "extended",
         help="conventional AVS, extended AVS (the paper's eq. 29) or the landmark-free dynamic Broyden",
@@ -240,3 +248,24 @@ class ControllerConfig:
             and all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in self.x_od)
         ):
             raise ConfigError("x_od must be 4 finite numbers [x1, y1, x2, y2] (px)")
+
+
+#: The controller presets (``controller.preset``, ``--controller``): the settings each sets.
+#: ``published``: the controllers as the paper built them, every addition of ours switched off:
+#: the published RLS estimate and eq. 29 (its feed-forward the last tick's ``dx'_ro / T``), no
+#: identified drive, no target-motion filter, no damping (the plain pseudo-inverse), no
+#: null-space pull, a joint clamp for a guard, the exploration's fixed cycles, every VSTIF used.
+CONTROLLER_PRESETS: dict[str, dict] = {
+    "ours": {},
+    "published": {
+        "drive_id": False,
+        "ff_filter": False,
+        "ff_accel": False,
+        "ff_fill": False,
+        "damping": 0.0,
+        "null_gain": 0.0,
+        "guard": False,
+        "explore_until_known": False,
+        "vstif_gate": False,
+    },
+}
