@@ -7,6 +7,7 @@ branch here, chosen by a setting, and neither the run loop nor the controller ch
 
 from __future__ import annotations
 
+import importlib.metadata
 import os
 from collections.abc import Sequence
 
@@ -46,12 +47,12 @@ def make_world(run: RunConfig, seeds: Sequence[np.random.SeedSequence], camera_t
 
 
 def mujoco_version() -> str | None:
-    """MuJoCo's version, or None when it is not installed."""
+    """MuJoCo's version, or None when it is not installed (asked of the installed package's
+    metadata: MuJoCo itself is imported only when a world is built in it)."""
     try:
-        import mujoco
-    except ImportError:
+        return importlib.metadata.version("mujoco")
+    except importlib.metadata.PackageNotFoundError:
         return None
-    return mujoco.__version__
 
 
 def _mujoco_world(run: RunConfig, seeds) -> World:

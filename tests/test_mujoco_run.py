@@ -6,7 +6,6 @@ values and time. And the project's own ``Simulation``, unchanged, with the MuJoC
 in (``bench/mujoco_run.py``), against the kinematic world of the same seed.
 """
 
-import importlib.util
 from pathlib import Path
 
 import numpy as np
@@ -22,13 +21,6 @@ from avs_viz.controller.control import AVSController  # noqa: E402
 from avs_viz.world.mujoco.run_world import MujocoRunWorld  # noqa: E402
 
 BENCH = Path(__file__).resolve().parents[1] / "bench" / "mujoco_run.py"
-
-
-def _bench():
-    spec = importlib.util.spec_from_file_location("mujoco_run", BENCH)
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    return mod
 
 
 def test_it_has_the_world_protocols_shape():
@@ -80,12 +72,12 @@ def test_the_controller_tracks_the_target_in_mujoco(vision):
 
 
 def test_the_projects_simulation_runs_in_both_worlds():
-    bench = _bench()
     run = RunConfig(duration=2.0, seed=1).with_(vision="geometric")
     from avs_viz.sim import Simulation
 
     kin = Simulation(run, camera_thread=False).run()
-    mj = bench.mujoco_simulation(run).run()
+    mj = Simulation(run.with_(engine="mujoco"), camera_thread=False).run()
+    assert mj.world == "mujoco" and kin.world == "kinematic" and mj.mujoco_version is not None
     assert not kin.lost and not mj.lost
     assert mj.exploration_ticks == kin.exploration_ticks
     assert mj.mean_error_px == pytest.approx(kin.mean_error_px, abs=0.5)

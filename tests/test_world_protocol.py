@@ -18,7 +18,7 @@ from avs_viz.interface import Observation, Truth, World
 from avs_viz.sim import Simulation
 from avs_viz.worlds import make_world
 
-ERROR_KEYS = ("mean_error_px", "max_error_px", "vstif_error_px", "jacobian_rel_error", "tracker_error_px")
+ERROR_KEYS = ("mean_error_px", "max_error_px", "vstif_error_px", "jacobian_rel_error", "tracker_error_px", "startup_s")
 TIMING_KEYS = ("wall_s", "realtime_factor", "tick_ms_mean", "tick_ms_first_min", "tick_ms_last_min")
 
 
