@@ -7,6 +7,7 @@ field of its owner (:func:`avs_viz.settings.setting`), and has one dotted path:
 
 - ``run.<field>``: ``run.duration``, ``run.seed``, ``run.settle_s``;
 - ``controller.<field>``: ``controller.gain``, ``controller.null_gain``, ...;
+- ``tracker.<field>``: the vision front end's template tracker (``tracker.near_radius``, ...);
 - ``world.<field>``: ``world.speed_mm_s``, ``world.landmarks``, ... and the plant of real
   hardware, flat: ``world.plant`` (the preset: ``ideal``, ``paper``) and its settings
   ``world.servo_tau_s``, ``world.plant_delay_s``, ...;
@@ -37,6 +38,7 @@ from .assets import read_scene
 from .controller.config import CONTROLLER_PRESETS, ESTIMATORS, MIN_LANDMARKS, MODELS, MODES, ControllerConfig
 from .errors import ConfigError
 from .settings import Setting, check_fields, check_value, kind_of, parse_occlusion, parse_setting, parse_text, setting
+from .tracker import TrackerConfig
 from .world.config import (
     ARMS,
     PATHS,
@@ -93,6 +95,7 @@ class RunConfig:
 
     world: WorldConfig = field(default_factory=WorldConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
     duration: float = setting(
         20.0,
         help="tracking time after the exploration",
@@ -128,16 +131,15 @@ class RunConfig:
     def with_(self, **changes) -> RunConfig:
         """A copy with settings changed by field name (``speed_mm_s``, ``gain``) or, in a
         mapping passed as ``**{"controller.gain": 4}``, by path; validated together."""
-        kw: dict[str, dict] = {"run": {}, "world": {}, "controller": {}}
+        kw: dict[str, dict] = {"run": {}, "world": {}, "controller": {}, "tracker": {}}
         for name, value in changes.items():
-            if name in ("world", "controller"):
+            if name in _NESTED:
                 kw["run"][name] = value
                 continue
             e = entry(name, aliases=False)
             kw[e.owner][e.name] = value
-        world = replace(self.world, **kw["world"]) if kw["world"] else self.world
-        ctrl = replace(self.controller, **kw["controller"]) if kw["controller"] else self.controller
-        return replace(self, world=world, controller=ctrl, **kw["run"])
+        nested = {k: replace(getattr(self, k), **kw[k]) if kw[k] else getattr(self, k) for k in _NESTED}
+        return replace(self, **nested, **kw["run"])
 
 
 # ---------------------------------------------------------------------------- the schema
@@ -170,8 +172,12 @@ class Entry:
         return value
 
 
+#: the run's nested configurations, each an owner of settings
+_NESTED = ("world", "controller", "tracker")
+
+
 def _owners() -> tuple[tuple[str, type], ...]:
-    return (("run", RunConfig), ("world", WorldConfig), ("controller", ControllerConfig))
+    return (("run", RunConfig), ("world", WorldConfig), ("controller", ControllerConfig), ("tracker", TrackerConfig))
 
 
 def _build_schema() -> dict[str, Entry]:
@@ -337,13 +343,12 @@ def resolve(*layers: Mapping, base: RunConfig | None = None) -> RunConfig:
                 "are the servo's lag and acceleration (their gains: world.mujoco_tau_s, world.mujoco_armature)"
             )
     base = base or RunConfig()
-    kw: dict[str, dict] = {"run": {}, "world": {}, "controller": {}}
+    kw: dict[str, dict] = {"run": {}, "world": {}, "controller": {}, "tracker": {}}
     for path, v in values.items():
         owner, _, name = path.partition(".")
         kw[owner][name] = v
-    world = replace(base.world, **kw["world"])
-    ctrl = replace(base.controller, **kw["controller"])
-    return replace(base, world=world, controller=ctrl, **kw["run"])
+    nested = {k: replace(getattr(base, k), **kw[k]) for k in _NESTED}
+    return replace(base, **nested, **kw["run"])
 
 
 def resolve_texts(assignments: Iterable[str], base: RunConfig | None = None) -> RunConfig:
@@ -451,7 +456,7 @@ def settings_of(run: RunConfig) -> dict:
 
 
 def _get(run: RunConfig, e: Entry):
-    obj = run if e.owner == "run" else getattr(run, e.owner)
+    obj = run if e.owner == "run" else getattr(run, e.owner)  # a nested configuration
     return getattr(obj, e.name)
 
 
@@ -511,7 +516,7 @@ def _check_schema() -> None:
     """Every owner field but the nested configurations is a declared setting (at import)."""
     for owner, cls in _owners():
         for f in fields(cls):
-            if f.metadata.get("setting") is None and not (is_dataclass(f.type) or f.name in ("world", "controller")):
+            if f.metadata.get("setting") is None and not (is_dataclass(f.type) or f.name in _NESTED):
                 raise RuntimeError(f"{owner}.{f.name} has no setting() declaration")
 
 

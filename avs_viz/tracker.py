@@ -31,6 +31,7 @@ import cv2
 import numpy as np
 
 from .errors import ConfigError
+from .settings import check_fields, setting
 
 SUBPIXEL_METHODS = ("gaussian", "parabola", "quadratic")
 _MIN_TEMPLATE_STD = 1.0  # [grey levels]
@@ -73,43 +74,40 @@ class TrackerConfig:
     searched in the whole image (one such feature per tick, in turn). The wider searches
     see more of the image, so they ask for a closer match.
 
-    Attributes:
-        template_size: side of the square templates [px], odd, >= 5.
-        subpixel: sub-pixel peak estimator, one of :data:`SUBPIXEL_METHODS`.
-        near_radius: half-width of the search around each prediction [px], >= 1. 21:
-            OpenCV's ``matchTemplate`` costs ~2.5x more per feature from radius 22 on.
-        near_min_score: NCC peak below which the near search reports a feature lost, in (-1, 1].
-        wide_radius: half-width of a lost feature's wider search [px], >= ``near_radius``.
-        wide_min_score: NCC peak the wider search asks for, in (-1, 1].
-        full_search_after: ticks a feature is lost before whole-image searches for it
-            start, an integer >= 0 (0: from its first lost tick).
-        full_min_score: NCC peak the whole-image search asks for, in (-1, 1].
-        calibration_radius: half-width of the search in the one frame that calibrates the
-            stereo rig [px], >= 1 (the start pose again: only the noise moves the marks).
+    Each field is a setting of the schema, ``tracker.<field>`` (its meaning, unit and range:
+    its :func:`~avs_viz.settings.setting`). ``near_radius`` 21: OpenCV's ``matchTemplate``
+    costs ~2.5x more per feature from radius 22 on. The calibration frame is the start pose
+    again (only the noise moves the marks), so its search is small.
     """
 
-    template_size: int = 21
-    subpixel: str = "gaussian"
-    near_radius: int = 21
-    near_min_score: float = 0.6
-    wide_radius: int = 90
-    wide_min_score: float = 0.85
-    full_search_after: int = 5
-    full_min_score: float = 0.85
-    calibration_radius: int = 20
+    template_size: int = setting(21, help="side of the square templates (odd)", unit="px", low=5, high=201)
+    subpixel: str = setting("gaussian", help="the sub-pixel peak estimator", choices=SUBPIXEL_METHODS)
+    near_radius: int = setting(21, help="half-width of the search around each prediction", unit="px", low=1)
+    near_min_score: float = setting(
+        0.6, help="NCC peak below which the near search reports a feature lost", low=-1.0, low_open=True, high=1.0
+    )
+    wide_radius: int = setting(
+        90, help="half-width of a lost feature's wider search (>= near_radius)", unit="px", low=1
+    )
+    wide_min_score: float = setting(0.85, help="NCC peak the wider search asks for", low=-1.0, low_open=True, high=1.0)
+    full_search_after: int = setting(
+        5,
+        help="ticks a feature is lost before whole-image searches for it start (0: at once; a large number: never)",
+        unit="ticks",
+        low=0,
+    )
+    full_min_score: float = setting(
+        0.85, help="NCC peak the whole-image search asks for", low=-1.0, low_open=True, high=1.0
+    )
+    calibration_radius: int = setting(
+        20, help="half-width of the search in the frame that calibrates the stereo rig", unit="px", low=1
+    )
 
     def __post_init__(self) -> None:
+        check_fields(self)
         _check_template_size(self.template_size)
-        _check_subpixel(self.subpixel)
-        _check_radius(self.near_radius, "near_radius")
-        _check_radius(self.wide_radius, "wide_radius")
-        _check_radius(self.calibration_radius, "calibration_radius")
         if self.wide_radius < self.near_radius:
             raise ConfigError(f"wide_radius ({self.wide_radius}) must be >= near_radius ({self.near_radius}) [px]")
-        for name in ("near_min_score", "wide_min_score", "full_min_score"):
-            _check_score(getattr(self, name), name)
-        if not _is_int(self.full_search_after) or self.full_search_after < 0:
-            raise ConfigError(f"full_search_after must be an integer >= 0 [ticks], got {self.full_search_after!r}")
 
     def with_(self, **changes) -> TrackerConfig:
         """A copy with ``changes`` applied (checked again)."""

@@ -42,7 +42,13 @@ def make_world(run: RunConfig, seeds: Sequence[np.random.SeedSequence], camera_t
     if run.world.engine == "mujoco":
         return _mujoco_world(run, seeds)
     return KinematicWorld(
-        run.world, seeds, seed=run.seed, dt=c.dt, latency_ticks=c.latency_ticks, camera_thread=bool(camera_thread)
+        run.world,
+        seeds,
+        seed=run.seed,
+        dt=c.dt,
+        latency_ticks=c.latency_ticks,
+        camera_thread=bool(camera_thread),
+        tracker=run.tracker,
     )
 
 
@@ -65,4 +71,6 @@ def _mujoco_world(run: RunConfig, seeds) -> World:
 
     w, c = run.world, run.controller
     drive = DriveConfig(tau_s=w.mujoco_tau_s, armature=w.mujoco_armature)
-    return MujocoRunWorld(w, seeds, seed=run.seed, dt=c.dt, latency_ticks=c.latency_ticks, drive=drive)
+    return MujocoRunWorld(
+        w, seeds, seed=run.seed, dt=c.dt, latency_ticks=c.latency_ticks, drive=drive, tracker=run.tracker
+    )

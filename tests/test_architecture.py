@@ -81,7 +81,7 @@ def test_world_never_imports_the_controller_or_the_demo(module, source):
 
 def test_tracker_and_interface_know_no_truth():
     for name, own in (
-        ("tracker", {"avs_viz.errors"}),
+        ("tracker", {"avs_viz.errors", "avs_viz.settings"}),
         ("interface", {"avs_viz.errors"}),
         ("settings", {"avs_viz.errors"}),
         ("errors", set()),

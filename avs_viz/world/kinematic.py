@@ -22,6 +22,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from ..interface import JointLimits, Observation, StepCheck, TrackedFeatures
+from ..tracker import TrackerConfig
 from .config import WorldConfig
 from .plant import frame_dropped
 from .robot import ARM_SPECS
@@ -47,6 +48,7 @@ class KinematicWorld:
         latency_ticks: the controller's latency: the true delay when ``config.plant_delay_s``
             is ``None`` (a later :meth:`apply` keeps it).
         camera_thread: render vision: the right camera on a second thread (the same numbers).
+        tracker: render vision: the template trackers' policy (``tracker.*``; default: its defaults).
     """
 
     def __init__(
@@ -57,6 +59,7 @@ class KinematicWorld:
         dt: float,
         latency_ticks: int = 1,
         camera_thread: bool = False,
+        tracker: TrackerConfig | None = None,
     ):
         #: the ground truth (:class:`~avs_viz.interface.Truth`): metrics and drawing only
         scenario = FIXED
@@ -68,7 +71,9 @@ class KinematicWorld:
         self._drop_rng = np.random.default_rng(seeds[3])
         noise, vision_rng = config.pixel_noise, np.random.default_rng(seeds[1])
         if config.vision == "render":
-            self.vision = RenderVision(self.truth, noise, vision_rng, seed=seed, camera_thread=camera_thread)
+            self.vision = RenderVision(
+                self.truth, noise, vision_rng, seed=seed, camera_thread=camera_thread, tracker=tracker
+            )
         else:
             self.vision = GeometricVision(self.truth, noise, vision_rng)
         self._calibration_rng = np.random.default_rng(seeds[4])

@@ -21,6 +21,7 @@ import numpy as np
 
 from ...errors import ConfigError
 from ...interface import JointLimits, Observation, TrackedFeatures
+from ...tracker import TrackerConfig
 from ..config import WorldConfig
 from ..plant import frame_dropped
 from ..robot import ARM_SPECS
@@ -58,6 +59,7 @@ class MujocoRunWorld:
         camera_thread: bool = False,
         drive: DriveConfig | None = None,
         principal: str = "project",
+        tracker: TrackerConfig | None = None,
     ):
         #: the ground truth: metrics and drawing only
         scenario = FIXED
@@ -76,7 +78,7 @@ class MujocoRunWorld:
         self._drop_rng = np.random.default_rng(seeds[3])
         noise, vision_rng = config.pixel_noise, np.random.default_rng(seeds[1])
         if config.vision == "render":
-            self.vision = MujocoRenderVision(self.truth, noise, vision_rng, seed=seed)
+            self.vision = MujocoRenderVision(self.truth, noise, vision_rng, seed=seed, tracker=tracker)
         else:
             self.vision = GeometricVision(self.truth, noise, vision_rng)
         self._calibration_rng = np.random.default_rng(seeds[4])
