@@ -141,8 +141,9 @@ def run_sweep(
 
 
 def summarise(results, speeds) -> dict:
-    """Cells of the table from ``(controller key, speed, row)`` triples: mean and std of the
-    runs that did not fail, and how many did."""
+    """Cells of the table from ``(controller key, speed, row)`` triples: mean and sample standard
+    deviation (ddof=1) of the runs that did not fail, and how many did. The std is None for a
+    cell with a single run that did not fail: one seed says nothing of the spread."""
     table = {}
     for ctrl in CONTROLLERS:
         rows = {}
@@ -152,7 +153,7 @@ def summarise(results, speeds) -> dict:
             peaks = [r["max_error_px"] for r in rs if not r["failed"] and r.get("max_error_px") is not None]
             rows[str(speed)] = {
                 "mean": float(np.mean(ok)) if ok else None,
-                "std": float(np.std(ok)) if ok else None,
+                "std": float(np.std(ok, ddof=1)) if len(ok) > 1 else None,
                 "max": float(np.max(peaks)) if peaks else None,
                 "runs": len(rs),
                 "failed": sum(1 for r in rs if r["failed"]),
@@ -171,7 +172,7 @@ def _mean(vals):
 def _cell(row) -> str:
     if row["mean"] is None:
         return f"fails ({row['failed']}/{row['runs']})"
-    s = f"{row['mean']:.2f} ± {row['std']:.2f}"
+    s = f"{row['mean']:.2f}" + ("" if row["std"] is None else f" ± {row['std']:.2f}")
     if row.get("max") is not None:
         s += f" (max {row['max']:.1f})"
     if row["failed"]:
@@ -218,7 +219,7 @@ def markdown(doc: dict) -> str:
     lines = [
         "# Table 1, reproduced",
         "",
-        f"Mean Euclidean norm of the left-image error [px] after 1 s settling; mean ± std over {st['seeds']} seeds "
+        f"Mean Euclidean norm of the left-image error [px] after 1 s settling; mean ± sample std (ddof=1) over {st['seeds']} seeds "
         "(max: the largest error of any of them); "
         f"{st['vision']} vision, {st['path']} path, {st['duration_s']:g} s per run, "
         f"latency {st['latency_ticks']} tick, "
@@ -277,7 +278,7 @@ def plot(doc: dict, path: Path) -> None:
         rows = doc["table"][c.key]["rows"]
         xs = [int(s) for s in rows if rows[s]["mean"] is not None]
         ys = [rows[str(s)]["mean"] for s in xs]
-        es = [rows[str(s)]["std"] for s in xs]
+        es = [rows[str(s)]["std"] or 0.0 for s in xs]
         ax.errorbar(xs, ys, yerr=es, fmt="-o", color=colors[c.key], capsize=3, label=f"ours: {c.label}")
         fails = [int(s) for s in rows if rows[s]["failed"]]
         if fails:
