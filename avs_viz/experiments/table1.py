@@ -219,7 +219,8 @@ def markdown(doc: dict) -> str:
     lines = [
         "# Table 1, reproduced",
         "",
-        f"Mean Euclidean norm of the left-image error [px] after 1 s settling; mean ± sample std (ddof=1) over {st['seeds']} seeds "
+        "Mean Euclidean norm of the left-image error [px] after 1 s settling; "
+        f"mean ± sample std (ddof=1) over {st['seeds']} seeds "
         "(max: the largest error of any of them); "
         f"{st['vision']} vision, {st['path']} path, {st['duration_s']:g} s per run, "
         f"latency {st['latency_ticks']} tick, "
