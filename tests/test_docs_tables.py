@@ -1,0 +1,382 @@
+"""The results tables the README and ``docs/*.md`` print, recomputed from the committed rows.
+
+Each test reads a table out of the markdown, recomputes its numbers from the committed data
+(``runs.jsonl`` of ``docs/table1*/`` and ``docs/studies/*/``, the start-up bench's json,
+``docs/faults.json``) with the project's own code, and compares them to the printed precision:
+a table that drifts from its data fails here. Tables whose data were never committed (bench
+runs of an older controller, timings) say so next to them in the doc and are not tested.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from avs_viz.experiments import read_rows
+from avs_viz.experiments.provenance import provenance_text
+from avs_viz.experiments.report import write_report
+from avs_viz.experiments.studyfile import load_study
+from avs_viz.experiments.table1 import PAPER_TABLE1, markdown, summarise
+
+ROOT = Path(__file__).resolve().parents[1]
+DOCS = ROOT / "docs"
+README = ROOT / "README.md"
+TABLE1_DIRS = ("table1", "table1_geometric", "table1_plant_paper", "table1_plant_paper_geometric")
+SPEEDS = (150, 300, 600, 750, 900, 1200)
+
+
+def tables(text: str) -> list[list[list[str]]]:
+    """Every markdown table of ``text``: a list of rows (header first, the ``---`` row left
+    out), each a list of its cells' text (``\\|`` inside a cell is a literal bar)."""
+    out, cur = [], []
+    for line in text.splitlines() + [""]:
+        if line.startswith("|"):
+            cells = [c.strip().replace("\\|", "|") for c in re.split(r"(?<!\\)\|", line.strip())[1:-1]]
+            if not all(re.fullmatch(r":?-+:?", c) for c in cells):
+                cur.append(cells)
+        elif cur:
+            out.append(cur)
+            cur = []
+    return out
+
+
+def table_after(path: Path, marker: str) -> list[list[str]]:
+    """The first table of ``path`` after the text ``marker`` (which must occur once)."""
+    text = path.read_text()
+    assert text.count(marker) == 1, f"{path.name}: {marker!r} found {text.count(marker)} times"
+    found = tables(text[text.index(marker) :])
+    assert found, f"{path.name}: no table after {marker!r}"
+    return found[0]
+
+
+def printed(cell: str) -> list[str]:
+    """The numbers a cell prints, as printed (``"0.46 (7.9)"`` -> ``["0.46", "7.9"]``)."""
+    return re.findall(r"-?\d+(?:\.\d+)?", cell.replace("**", ""))
+
+
+def agrees(text: str, value: float) -> bool:
+    """``value`` rounds to ``text`` at the precision ``text`` is printed with."""
+    decimals = len(text.partition(".")[2])
+    return abs(value - float(text)) <= 0.5 * 10.0**-decimals + 1e-9
+
+
+def assert_numbers(cell: str, values, where: str) -> None:
+    nums = printed(cell)
+    assert len(nums) == len(values), f"{where}: {cell!r} against {values}"
+    for t, v in zip(nums, values):
+        assert agrees(t, v), f"{where}: printed {t}, the data give {v:.6g} ({cell!r})"
+
+
+def _table1_doc(name: str) -> tuple[dict, dict]:
+    folder = DOCS / name
+    return json.loads((folder / "table1.json").read_text()), read_rows(folder)
+
+
+# --- Table 1 (docs/table1*/): the files, from their rows -------------------------------------------
+
+
+@pytest.mark.parametrize("name", TABLE1_DIRS)
+def test_table1_json_and_md_are_what_the_committed_rows_give(name):
+    """``summarise`` over ``runs.jsonl`` (each row placed in its cell by the folder's own study
+    file) gives ``table1.json``'s table, and ``markdown`` of it gives ``table1.md`` word for word,
+    with the code's commit named."""
+    folder = DOCS / name
+    doc, rows = _table1_doc(name)
+    study = load_study(folder / "study.toml")
+    results = [(dict(r.cell)["variant"], float(dict(r.cell)["speed"]), rows[r.key]) for r in study.runs]
+    assert len(results) == len(rows) == doc["runs_reused"] and doc["runs_computed"] == 0
+    table = summarise(results, SPEEDS)
+    for ctrl, col in table.items():
+        for speed, cell in col["rows"].items():
+            got = doc["table"][ctrl]["rows"][speed]
+            for k, v in cell.items():
+                assert got[k] == (v if v is None else pytest.approx(v, rel=1e-12, abs=1e-12)), (name, ctrl, speed, k)
+    assert doc["code"] == provenance_text(rows.values()) and doc["code"].startswith("Code: avs-viz")
+    assert (folder / "table1.md").read_text() == markdown(dict(doc, table=table))
+    assert doc["code"] in (folder / "table1.md").read_text()
+
+
+def test_table1_std_is_the_sample_std():
+    """A cell's ± is the sample standard deviation (ddof=1) of its seeds' mean errors."""
+    doc, rows = _table1_doc("table1_geometric")
+    cell = doc["table"]["paper3"]["rows"]["1200"]
+    runs = [r for r in doc["runs"] if r["controller"] == "paper3" and r["speed_mm_s"] == 1200.0]
+    vals = [r["mean_error_px"] for r in runs]
+    assert len(vals) == 3 and cell["std"] == pytest.approx(np.std(vals, ddof=1), rel=1e-12)
+    assert cell["std"] > np.std(vals) * 1.2  # sqrt(3/2) = 1.22: not the population std
+
+
+@pytest.mark.parametrize(
+    "name, marker",
+    [
+        ("table1", "docs/table1`); mean left-image error"),
+        ("table1_geometric", "(`--vision geometric`, 3 seeds;"),
+    ],
+)
+def test_readme_table1_is_the_committed_table1_md(name, marker):
+    readme = table_after(README, marker)
+    committed = tables((DOCS / name / "table1.md").read_text())[0]
+    assert readme == committed
+
+
+def _mean_max(doc: dict, ctrl: str, speed: int) -> tuple[float, float]:
+    row = doc["table"][ctrl]["rows"][str(speed)]
+    assert row["failed"] == 0
+    return row["mean"], row["max"]
+
+
+def _paper_columns(row: list[str], speed: int, where: str) -> None:
+    prop, conv = PAPER_TABLE1[speed]
+    assert_numbers(row[1], [prop], where)
+    assert row[2] == "fails" if conv is None else agrees(row[2], conv), where
+
+
+def test_readme_paper_plant_table():
+    """README, "Table 1 under the paper plant": mean (max) per controller, from
+    ``docs/table1_plant_paper``."""
+    doc, _ = _table1_doc("table1_plant_paper")
+    tab = table_after(README, "Table 1 under the paper plant, render vision, 5 seeds")
+    assert [r[0] for r in tab[1:]] == [str(s) for s in SPEEDS]
+    for row, speed in zip(tab[1:], SPEEDS):
+        _paper_columns(row, speed, f"README paper plant {speed}")
+        for cell, ctrl in zip(row[3:], ("projective12", "conventional", "paper3", "dynamic-broyden")):
+            assert_numbers(cell, _mean_max(doc, ctrl, speed), f"README paper plant {speed} {ctrl}")
+
+
+def test_hardware_md_table1_under_the_paper_plant():
+    """docs/hardware.md: the ideal plant's Table 1 (``docs/table1``) beside the paper plant's."""
+    ideal, _ = _table1_doc("table1")
+    paper, _ = _table1_doc("table1_plant_paper")
+    tab = table_after(DOCS / "hardware.md", "(`docs/table1`, 3 seeds) beside it:")
+    assert [r[0] for r in tab[1:]] == [str(s) for s in SPEEDS]
+    cols = [(ideal, "projective12"), (ideal, "conventional")]
+    cols += [(paper, c) for c in ("projective12", "conventional", "paper3", "dynamic-broyden")]
+    for row, speed in zip(tab[1:], SPEEDS):
+        _paper_columns(row, speed, f"hardware.md {speed}")
+        for cell, (doc, ctrl) in zip(row[3:], cols):
+            assert_numbers(cell, _mean_max(doc, ctrl, speed), f"hardware.md {speed} {ctrl}")
+
+
+def test_readme_figures_of_table1():
+    """Figures the README's text quotes from the Table 1 folders."""
+    render, _ = _table1_doc("table1")
+    geo, _ = _table1_doc("table1_geometric")
+    plant, _ = _table1_doc("table1_plant_paper")
+    plant_geo, _ = _table1_doc("table1_plant_paper_geometric")
+    text = " ".join(README.read_text().split())
+
+    def means(doc, ctrl):
+        return [doc["table"][ctrl]["rows"][str(s)]["mean"] for s in SPEEDS]
+
+    # "render: 0.35-9.80 px against 3.14-15.76"
+    p3, conv = means(render, "paper3"), means(render, "conventional")
+    assert f"render: {p3[0]:.2f}-{p3[-1]:.2f} px against {conv[0]:.2f}-{conv[-1]:.2f}" in text
+    # "18x lower at 150 mm/s and 6.7x at 300"
+    ratio = np.divide(conv, means(render, "projective12"))
+    assert f"{ratio[0]:.0f}x lower at 150 mm/s and {ratio[1]:.1f}x at 300" in text
+    # "(0.50 against 0.51 px; 0.34 against 0.18 in render vision)"
+    db_g, ext_g = means(geo, "dynamic-broyden"), means(geo, "projective12")
+    db_r, ext_r = means(render, "dynamic-broyden"), means(render, "projective12")
+    assert f"({db_g[0]:.2f} against {ext_g[0]:.2f} px; {db_r[0]:.2f} against {ext_r[0]:.2f} in render" in text
+    # "trails it from 300 mm/s on (1.3-1.8x its mean error)", in either vision
+    r = np.r_[np.divide(db_g, ext_g)[1:], np.divide(db_r, ext_r)[1:]]
+    assert f"({r.min():.1f}-{r.max():.1f}x its mean error)" in text
+    # paper plant: "at most 0.29x" conventional's from 300 mm/s, a lower peak at every speed
+    ratio = np.divide(means(plant, "projective12"), means(plant, "conventional"))[1:]
+    assert f"(at most {ratio.max():.2f}x)" in text
+    for s in SPEEDS:
+        assert _mean_max(plant, "projective12", s)[1] < _mean_max(plant, "conventional", s)[1]
+    # conventional's growth on the paper plant against the controller before (its geometric
+    # means of before, docs/controller_hardware.md, printed to 2 decimals: hence 0.01)
+    before = [3.19, 5.03, 8.70, 10.08, 11.33, 12.89]
+    grew = np.subtract(means(plant_geo, "conventional"), before)
+    lo, hi = re.search(r"grew by (\d\.\d+)-(\d\.\d+) px against the controller before", text).groups()
+    assert abs(float(lo) - grew.min()) <= 0.01 and abs(float(hi) - grew.max()) <= 0.01, grew
+
+
+def test_hardware_md_figures_of_the_paper_plant_geometric():
+    """docs/hardware.md: conventional 12.89 -> 14.05 px at 1200 mm/s and extended's ratio
+    against the older conventional, from ``docs/table1_plant_paper_geometric``."""
+    doc, _ = _table1_doc("table1_plant_paper_geometric")
+    text = " ".join((DOCS / "hardware.md").read_text().split())
+    conv = doc["table"]["conventional"]["rows"]["1200"]["mean"]
+    ext = doc["table"]["projective12"]["rows"]["1200"]["mean"]
+    assert f"12.89 -> {conv:.2f} px geometric" in text
+    assert f"at most {ext / 12.89:.2f} ({ext:.2f} / 12.89 at 1200 mm/s)" in text
+
+
+# --- studies (docs/studies/*/) -----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", ["hardware", "ablation", "envelope"])
+def test_study_report_is_what_its_rows_give(name, tmp_path):
+    """``report.md`` is ``write_report`` of the committed rows, word for word (its tables, and the
+    code's commit)."""
+    folder = DOCS / "studies" / name
+    rows = read_rows(folder)
+    write_report(load_study(folder / "study.toml"), tmp_path, rows=rows)
+    report = (folder / "report.md").read_text()
+    assert report == (tmp_path / "report.md").read_text()
+    assert provenance_text(rows.values()) in report
+
+
+def _cells(name: str, metric: str) -> dict:
+    """Cell (the study's axes but the seed, as a dict's items) -> the seeds' values of ``metric``."""
+    folder = DOCS / "studies" / name
+    study, rows = load_study(folder / "study.toml"), read_rows(folder)
+    out = defaultdict(list)
+    for r in study.runs:
+        out[r.cell].append(rows[r.key][metric])
+    return out
+
+
+def test_hardware_md_ablation_table():
+    """docs/hardware.md, "Each factor alone": the seeds' mean of the mean error (and of the max)
+    per factor, speed and mode, from ``docs/studies/ablation``."""
+    mean, peak = _cells("ablation", "mean_error_px"), _cells("ablation", "max_error_px")
+    tab = table_after(DOCS / "hardware.md", "and\nthe maxima):")
+    variants = list(load_study(DOCS / "studies/ablation/study.toml").variants)
+    assert len(tab) - 1 == len(variants)
+
+    def cell(d, variant, speed, mode):
+        return float(np.mean(d[(("speed", speed), ("mode", mode), ("variant", variant))]))
+
+    for row, variant in zip(tab[1:], variants):
+        want = [cell(mean, variant, s, m) for s in (300, 1200) for m in ("extended", "conventional", "dynamic-broyden")]
+        for c, v in zip(row[1:7], want):
+            assert_numbers(c, [v], f"ablation {variant}")
+        assert_numbers(
+            row[7], [cell(peak, variant, 1200, "extended"), cell(peak, variant, 1200, "conventional")], variant
+        )
+
+
+def test_readme_figures_of_the_hardware_study():
+    """README: extended 0.38x conventional with no lag and the told delay, 0.60x at 50 ms of lag
+    and 100 ms of true delay, dynamic Broyden 0.72x there (all speeds pooled); no run lost."""
+    mean = _cells("hardware", "mean_error_px")
+
+    def pooled(lag, delay, mode):
+        return np.mean(
+            [
+                v
+                for c, vs in mean.items()
+                if c[:2] == (("servo_lag", lag), ("plant_delay", delay)) and c[3] == ("mode", mode)
+                for v in vs
+            ]
+        )
+
+    text = " ".join(README.read_text().split())
+    ext0 = pooled(0, 33, "extended") / pooled(0, 33, "conventional")
+    ext = pooled(50, 100, "extended") / pooled(50, 100, "conventional")
+    db = pooled(50, 100, "dynamic-broyden") / pooled(50, 100, "conventional")
+    assert f"{ext0:.2f}x conventional's error with no lag" in text
+    assert f"{ext:.2f}x at 50 ms of lag and 100 ms of true delay" in text
+    assert f"dynamic Broyden {db:.2f}x there" in text
+    assert not any(r["failed"] for r in read_rows(DOCS / "studies/hardware").values())
+
+
+def test_envelope_figures():
+    """README: extended's mean over conventional's in each envelope cell spans 0.10-0.87, no run
+    lost; docs/hardware.md: the exploration's length at each noise (32 ticks at 0 px, up to 77 at
+    0.5, 122 at 1, 302 at 2; 122-302 at 2 px)."""
+    mean = _cells("envelope", "mean_error_px")
+    ratios = []
+    for c, vs in mean.items():
+        if ("mode", "extended") in c:
+            conv = tuple(("mode", "conventional") if k == "mode" else (k, v) for k, v in c)
+            ratios.append(np.mean(vs) / np.mean(mean[conv]))
+    readme = " ".join(README.read_text().split())
+    assert f"ratio of the means {min(ratios):.2f}-{max(ratios):.2f}, no run lost" in readme
+    rows = read_rows(DOCS / "studies/envelope").values()
+    assert not any(r["failed"] for r in rows)
+    ticks = defaultdict(list)
+    for r in rows:
+        if r["mode"] == "extended":
+            ticks[r["noise_px"]].append(r["exploration_ticks"])
+    hw = " ".join((DOCS / "hardware.md").read_text().split())
+    assert set(ticks[0.0]) == {32}
+    assert f"up to {max(ticks[0.5])} at 0.5 px, {max(ticks[1.0])} at 1 px and {max(ticks[2.0])} (10 s) at 2 px" in hw
+    dt = 1 / 30
+    lo, hi = min(ticks[2.0]), max(ticks[2.0])
+    assert f"2 px: {lo}-{hi} ticks, {lo * dt:.0f}-{hi * dt:.0f} s" in hw
+
+
+# --- start-up (docs/studies/startup/*.json) --------------------------------------------------------
+
+
+def _not_lost(runs) -> dict:
+    out = defaultdict(int)
+    for r in runs:
+        out[(r["scene"], r["vision"], r["noise_px"])] += bool(r["started"] and not r["lost"])
+    return out
+
+
+STARTUP = json.loads((DOCS / "studies/startup/startup.json").read_text())
+NOISES = (0.3, 1.0, 2.0, 3.0)
+SCENE_VISION = [("default", "render"), ("default", "geometric"), ("paper", "render"), ("paper", "geometric")]
+
+
+def test_calibration_md_startup_table_now():
+    """docs/calibration.md's last start-up table: not lost of 20, from ``startup.json``."""
+    count = _not_lost(r for r in STARTUP if r["calibration"] == "pooled")
+    assert all(r["started"] for r in STARTUP)
+    tab = table_after(DOCS / "calibration.md", "every start-up goal is met\n(`docs/studies/startup/startup.md`):")
+    assert [tuple(r[:2]) for r in tab[1:]] == SCENE_VISION
+    for row in tab[1:]:
+        assert [int(c) for c in row[2:]] == [count[(row[0], row[1], n)] for n in NOISES], row
+
+
+def test_hardware_md_startup_table():
+    """docs/hardware.md, Start-up: the counts outside the brackets from ``startup.json`` (those in
+    them are of an older controller, docs/calibration.md, not committed)."""
+    count = _not_lost(r for r in STARTUP if r["calibration"] == "pooled")
+    tab = table_after(DOCS / "hardware.md", "(`docs/controller_hardware.md` Sec. 3) in brackets:")
+    assert [(r[0].split()[0], r[1]) for r in tab[1:]] == SCENE_VISION
+    for row in tab[1:]:
+        now = [int(printed(c)[0]) for c in row[2:]]
+        assert now == [count[(row[0].split()[0], row[1], n)] for n in NOISES], row
+
+
+def test_hardware_md_heldout_startup_table():
+    """docs/hardware.md: the held-out seeds 20-59, not lost of 40 and the median posture [rad],
+    before (``heldout-before.json``) and now (``heldout.json``)."""
+    tab = table_after(DOCS / "hardware.md", "| posture pull |")
+    for row, name in zip(tab[1:], ("heldout-before", "heldout")):
+        runs = json.loads((DOCS / f"studies/startup/{name}.json").read_text())
+        want = []
+        for noise in (2.0, 3.0):
+            rs = [r for r in runs if r["noise_px"] == noise]
+            assert len(rs) == 40
+            want += [
+                sum(1 for r in rs if r["started"] and not r["lost"]),
+                float(np.median([r["posture_rad"] for r in rs])),
+            ]
+        assert_numbers(" ".join(row[1:]), want, f"heldout {name}")
+
+
+# --- faults (docs/faults.json) -----------------------------------------------------------------------
+
+
+def test_faults_md_table():
+    """docs/faults.md: each fault's speed fraction, guard count, error before / peak and recovery,
+    from ``docs/faults.json`` (``python -m avs_viz.experiments.faults --vision render --json``)."""
+    data = json.loads((DOCS / "faults.json").read_text())
+    tab = table_after(DOCS / "faults.md", "extended AVS, seed 0")
+    assert [r[0] for r in tab[1:]] == [f["name"] for f in data["faults"]]
+    for row, f in zip(tab[1:], data["faults"]):
+        assert row[1] == "; ".join(f["notices"]), f["name"]
+        pct = re.search(r"at most (\d+) %", row[2]).group(1)
+        assert int(pct) == round(100 * f["max_speed_frac"]), f["name"]
+        assert f["finite"] and f["past_limit_ticks"] == 0 and f["over_speed_ticks"] == 0
+        assert_numbers(row[3], [f["baseline_px"], f["peak_px"]], f["name"])
+        if f["rejected_after_s"] is not None:
+            assert_numbers(row[4], [f["rejected_after_s"], f["rejected_after_s"] * 30], f["name"])
+        else:
+            assert_numbers(row[4], [f["recovery_s"]], f["name"])
+    clipped = re.search(r"the guard clipped (\d+) of (\d+) ticks", tab[1][2]).groups()
+    assert [int(v) for v in clipped] == [data["faults"][0]["guard_clipped_ticks"], data["faults"][0]["ticks"]]
