@@ -32,8 +32,17 @@ def uncalibrated(sim: Simulation) -> AVSController:
     return sim.controller
 
 
-def test_mode_is_offered_wherever_modes_are():
+def test_the_mode_feeds_forward_what_conventional_lacks():
+    """The same run (seed, path, 300 mm/s, geometric) as dynamic Broyden and as conventional AVS:
+    estimating the target's image velocity with the Jacobian and feeding it forward divides the
+    mean error by about five (measured 1.64 against 8.80 px), without landmarks; the mode is one
+    of ``MODES``, the names the settings, the command line and the demo offer."""
     assert "dynamic-broyden" in MODES
+    res = {m: Simulation(run(mode=m, speed_mm_s=300.0)).run() for m in ("conventional", "dynamic-broyden")}
+    dyn, conv = res["dynamic-broyden"], res["conventional"]
+    assert dyn.mode == "dynamic-broyden" and dyn.to_json()["vstif_error_px"] is None and not dyn.lost and not conv.lost
+    assert dyn.mean_error_px < 0.4 * conv.mean_error_px
+    assert dyn.max_error_px < conv.max_error_px
 
 
 @pytest.mark.parametrize("estimator", ["rls", "broyden"])
@@ -46,8 +55,9 @@ def test_closed_loop_tracks_without_landmarks_or_rectification(estimator):
     track = [r for r in sim.records if r.phase == "track"]
     assert len(track) == res.steps == 120
     assert all(np.isfinite(r.u).all() and r.x_prime is None and r.target_ok for r in track)
-    # bounded: the target stays near the centre (the line path at 300 mm/s moves it ~90 px/s)
-    assert res.mean_error_px < 10.0 and res.max_error_px < 40.0 and not res.lost
+    # the target stays near the centre (the line path at 300 mm/s moves it ~90 px/s): measured
+    # 1.64 / 9.43 px (rls) and 1.95 / 9.93 px (broyden), mean / max; bounds about twice that
+    assert res.mean_error_px < 4.0 and res.max_error_px < 20.0 and not res.lost
     assert ctrl.status.x_prime is None and ctrl.status.landmarks_used == 0
     assert np.array_equal(ctrl.status.v_target, ctrl.estimator.v) and np.linalg.norm(ctrl.status.v_target) > 0
     out = res.to_json()
@@ -72,8 +82,10 @@ def test_fed_forward_velocity_points_where_the_target_moves():
         v_est = sim.controller.status.v_target
         if np.linalg.norm(v_true) > 1.0:
             cos.append(v_est @ v_true / (np.linalg.norm(v_est) * np.linalg.norm(v_true)))
-    # the line path reverses; most ticks are between reversals
-    assert len(cos) > 20 and np.median(cos) > 0.5
+    # the line path reverses; most ticks are between reversals, where the estimate points the
+    # true way (measured: median cosine 0.999, 27 of 30 ticks above 0.99; -1 at a reversal)
+    cos = np.array(cos)
+    assert len(cos) > 20 and np.median(cos) > 0.99 and np.mean(cos > 0.95) > 0.75
 
 
 def test_live_switch_extended_to_dynamic_to_conventional_keeps_running():
@@ -98,7 +110,7 @@ def test_live_switch_extended_to_dynamic_to_conventional_keeps_running():
         rec = sim.tick()
         assert np.isfinite(rec.u).all() and rec.target_ok
     np.testing.assert_array_equal(ctrl.status.v_target, np.zeros(4))
-    assert rec.error_px < 50.0
+    assert rec.error_px < 40.0  # conventional's lag at 600 mm/s: 18.9 px measured
 
 
 def test_live_rho_and_alpha_reach_the_dynamic_estimators():
@@ -132,7 +144,7 @@ def test_lost_target_forgets_its_velocity_and_the_run_recovers():
         if not rec.target_ok:
             lost_v.append(sim2.controller.status.v_target.copy())
     assert lost_v and np.array_equal(lost_v[-1], np.zeros(4))
-    assert track[-1].error_px < 40.0
+    assert track[-1].error_px < 0.5  # recovered: 0.24 px measured at the end
 
 
 def test_cli_accepts_the_mode(tmp_path):

@@ -174,8 +174,9 @@ def _pushing(sim, joint_speed):
 
 
 def test_a_command_past_a_joint_limit_or_a_speed_limit_is_reported():
-    """The check can fail: a command that drives joint 0 into its upper limit (and joint 1
-    above its velocity limit) is counted, though the world keeps the joints within limits."""
+    """The check can fail: a command that drives joint 0 into its upper limit and joint 1 above
+    its velocity limit (and, later, into its own limit) is counted, though the world keeps the
+    joints within limits; the largest excess is exactly the faster joint's |u_1| T."""
     fault = FAULTS[0]
     sim = fault_simulation(fault, _base())
     w = sim.world
@@ -189,8 +190,11 @@ def test_a_command_past_a_joint_limit_or_a_speed_limit_is_reported():
     rep = fault_report(fault, sim)
     assert rep.over_speed_ticks == len(pushed) - sim.run_config.controller.latency_ticks  # every pushed one arrived
     assert rep.past_limit_ticks > 0
-    # once joint 0 sits at its limit, the command would take it u[0] T past it
-    assert math.isclose(rep.max_past_limit_rad, u[0] * sim.dt, rel_tol=1e-9) or rep.max_past_limit_rad > u[0] * sim.dt
+    # once joints 0 and 1 sit at their limits, each tick's command would take joint i |u_i| T past
+    # its own; the report gives the largest over the joints: joint 1's, 1.5 v_1 T (> 0.8 v_0 T)
+    assert np.isclose(w.q[0], w.arm.upper[0]) and min(abs(w.q[1] - w.arm.lower[1]), abs(w.q[1] - w.arm.upper[1])) < 1e-9
+    assert abs(u[1]) > abs(u[0])
+    assert math.isclose(rep.max_past_limit_rad, abs(u[1]) * sim.dt, rel_tol=1e-9)
     assert rep.max_speed_frac == pytest.approx(1.5)
     assert np.all(w.q <= w.arm.upper + 1e-12) and np.all(w.q >= w.arm.lower - 1e-12)  # what the old check saw
     assert "commands past a joint limit: 0 ticks" not in markdown([rep], sim.run_config)

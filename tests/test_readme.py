@@ -4,6 +4,7 @@ import re
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 
@@ -12,14 +13,37 @@ def _python_blocks() -> list[str]:
     return re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
 
 
-def test_the_simulation_example_runs_and_reports_its_errors(capsys):
-    code = _python_blocks()[0]
+def _run_example(code: str, capsys) -> tuple[dict, str]:
     ns: dict = {}
     exec(compile(code, "README.md", "exec"), ns)
-    out = capsys.readouterr().out
-    assert "extended: mean" in out
-    assert ns["result"].mode == "extended" and np.isfinite(ns["result"].mean_error_px)
-    assert len(ns["errors"]) == len(ns["sim"].records) > 0
+    return ns, capsys.readouterr().out
+
+
+def test_the_simulation_example_runs_and_reports_its_errors(capsys):
+    """The first example prints the run's mean and max error, which are the README's metric
+    (the left-image error of the tracking ticks after 1 s of settling) over the records it
+    collects, one per tick; the same seed gives the same numbers; extended AVS at 600 mm/s keeps
+    the target within a few pixels (measured 2.65 px mean, 17.7 px max; bounds about twice),
+    below conventional AVS on the same run."""
+    code = _python_blocks()[0]
+    ns, out = _run_example(code, capsys)
+    result, sim, errors = ns["result"], ns["sim"], ns["errors"]
+    assert out == f"extended: mean {result.mean_error_px:.2f} px, max {result.max_error_px:.2f} px\n"
+    assert result.mode == "extended" and not result.lost
+    track = [r for r in sim.records if r.phase == "track"]
+    assert len(errors) == len(sim.records) == sim.exploration_ticks + len(track)
+    assert len(track) == result.steps == 150  # 5 s at 30 Hz after the exploration
+    t0 = sim.exploration_ticks * sim.dt
+    settled = np.array([r.error_px for r in track if r.t - t0 >= 1.0 - 1e-9])
+    assert len(settled) == 120
+    assert result.mean_error_px == pytest.approx(settled.mean(), rel=1e-12)
+    assert result.max_error_px == pytest.approx(settled.max(), rel=1e-12)
+    assert 0.5 < result.mean_error_px < 5.3 and result.max_error_px < 35.0
+    again, out_again = _run_example(code, capsys)
+    assert out_again == out and again["errors"] == errors
+    conv, _ = _run_example(code.replace('mode="extended"', 'mode="conventional"'), capsys)
+    assert conv["result"].mode == "conventional"
+    assert result.mean_error_px < 0.5 * conv["result"].mean_error_px
 
 
 def test_the_controller_example_takes_pixels_from_any_source():
@@ -49,3 +73,6 @@ def test_the_controller_example_takes_pixels_from_any_source():
     exec(compile(_python_blocks()[1], "README.md", "exec"), ns)
     u = ns["u"]
     assert u.shape == (sim.world.n_joints,) and np.isfinite(u).all()
+    # joint velocities [rad/s] within the published limits (the guard's share of them), and moving:
+    # a fresh controller's first command is its first exploration move
+    assert np.all(np.abs(u) <= limits.velocity + 1e-12) and np.abs(u).max() > 0
