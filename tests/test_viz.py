@@ -135,6 +135,20 @@ def test_scene_shows_the_true_arm_and_camera_poses(app):
     assert wait_until(lambda: app.applied_settings()["running"])
 
 
+def test_every_plot_shows_its_y_scale_with_a_unit(app):
+    """Each plot has a y-axis on the y scale with its label and unit, ticks close enough for
+    several labelled values in its height, and time labelled below (the client draws what these
+    props say; the browser test looks at the page)."""
+    units = {"err": "[px]", "vstif": "[px]", "jac": "relative"}
+    assert set(app.panels.plots) == {k for k, _ in PLOTS} == set(units)
+    for key, plot in app.panels.plots.items():
+        x, y = plot.axes
+        assert x["scale"] == "x" and x["label"] == "t [s]"
+        assert y["scale"] == "y" and units[key] in y["label"] and y.get("show", True)
+        assert plot.height >= 4 * y["space"] + 60  # room for 4 ticks under the title and legend
+        assert plot.scales["y"]["auto"]
+
+
 # ---------------------------------------------------------------------------- GUI -> control thread
 def test_gui_values_reach_the_control_thread(app):
     h = app.gui_handles

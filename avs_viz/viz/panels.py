@@ -31,6 +31,30 @@ PLOTS = (
     ("vstif", "VSTIF error [px]"),
     ("jac", "Jacobian error |J_hat - J| / |J|"),
 )
+#: each plot's y-axis label, with its unit (the Jacobian's error is relative, without one)
+Y_LABELS = {"err": "error [px]", "vstif": "error [px]", "jac": "relative error"}
+PLOT_HEIGHT = 150  # [px] tall enough for several y ticks under the title and the legend
+AXIS_FONT = "10px sans-serif"
+
+
+def axes_of(key: str) -> tuple[dict, dict]:
+    """uPlot axes of plot ``key``: time below, and on the left a y-axis with its label and unit
+    and ticks at least 14 px apart (uPlot's default of 30 px left a plot of 100 px with one
+    labelled tick, 0). The tick values are uPlot's own, from the auto-ranged scale."""
+    x = {"scale": "x", "label": "t [s]", "labelSize": 14, "labelFont": AXIS_FONT, "font": AXIS_FONT, "size": 24}
+    y = {
+        "scale": "y",
+        "label": Y_LABELS[key],
+        "labelSize": 14,
+        "labelFont": AXIS_FONT,
+        "font": AXIS_FONT,
+        "size": 44,
+        "space": 14,
+        "grid": {"show": True, "width": 0.5},
+    }
+    return x, y
+
+
 NUDGE_S = 0.3  # [s] a re-sent box shows a neighbouring value this long before the applied one
 LEGEND = (
     "<small>yellow box: tracked target · cyan: tracked landmarks (orange: left out of this fit, "
@@ -171,10 +195,11 @@ class Panels:
                     (np.zeros(2), np.zeros(2)),
                     series_of(key, self.plot_modes),
                     title=title,
-                    height=100,
+                    height=PLOT_HEIGHT,
                     legend={"show": True, "live": False},
                     cursor={"show": False},
                     scales={"x": {"time": False, "auto": True}, "y": {"auto": True}},
+                    axes=axes_of(key),
                 )
                 for key, title in PLOTS
             }
