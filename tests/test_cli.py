@@ -228,7 +228,10 @@ def test_sweep_writes_table_json_and_plot(tmp_path):
     # our cells are the runs' own numbers
     run = next(r for r in doc["runs"] if r["controller"] == "projective12" and r["speed_mm_s"] == 150.0)
     assert row["mean"] == run["mean_error_px"]
-    assert f"| {row['mean']:.2f} ± 0.00 (max {run['max_error_px']:.1f}) |" in md
+    # one seed says nothing of the spread: no sample std (ddof=1), and the cell prints no ±
+    assert row["std"] is None and doc["table"]["conventional"]["rows"]["150"]["std"] is None
+    assert f"| {row['mean']:.2f} (max {run['max_error_px']:.1f}) |" in md
+    assert not any("±" in line for line in md.splitlines() if line.startswith(("| 150 ", "| 900 ")))
 
 
 def test_sweep_workers_start_after_the_parent_used_opencv_threads(tmp_path):
