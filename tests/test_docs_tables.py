@@ -380,3 +380,53 @@ def test_faults_md_table():
             assert_numbers(row[4], [f["recovery_s"]], f["name"])
     clipped = re.search(r"the guard clipped (\d+) of (\d+) ticks", tab[1][2]).groups()
     assert [int(v) for v in clipped] == [data["faults"][0]["guard_clipped_ticks"], data["faults"][0]["ticks"]]
+
+
+def test_readme_jacobian_figures():
+    """README: the Jacobian estimates' mean relative error in the render Table 1 (``docs/table1``):
+    conventional 0.27 at 150 mm/s and 0.43 at 1200 against 0.02-0.04 for extended (projective12,
+    every speed); dynamic Broyden 0.16 at 900 and 0.20 at 1200 against extended's 0.03-0.04."""
+    doc, _ = _table1_doc("table1")
+    jac = defaultdict(list)
+    for r in doc["runs"]:
+        jac[(r["controller"], int(r["speed_mm_s"]))].append(r["jacobian_rel_error"])
+    m = {k: float(np.mean(v)) for k, v in jac.items()}
+    ext = [m[("projective12", s)] for s in SPEEDS]
+    text = " ".join(README.read_text().split())
+    conv = f"relative error {m[('conventional', 150)]:.2f} at 150 mm/s, {m[('conventional', 1200)]:.2f} at 1200"
+    assert f"{conv}, against {min(ext):.2f}-{max(ext):.2f} for extended" in text
+    db = f"{m[('dynamic-broyden', 900)]:.2f} at 900 mm/s and {m[('dynamic-broyden', 1200)]:.2f} at 1200"
+    ext = [m[("projective12", s)] for s in (900, 1200)]
+    assert f"its mean relative error is {db} in render vision, against {ext[0]:.2f}-{ext[1]:.2f} for extended" in text
+
+
+def test_hardware_md_envelope_peaks_and_jacobians():
+    """docs/hardware.md, envelope: the cells (of 18 per noise) where extended's largest error of
+    any seed exceeds conventional's, and the median relative Jacobian error at each noise."""
+    folder = DOCS / "studies/envelope"
+    study, rows = load_study(folder / "study.toml"), read_rows(folder)
+    cells = defaultdict(lambda: defaultdict(list))
+    for r in study.runs:
+        c = dict(r.cell)
+        cells[(c["noise"], c["servo_lag"], c["plant_delay"], c["speed"])][c["mode"]].append(rows[r.key])
+    text = " ".join((DOCS / "hardware.md").read_text().split())
+    worse, jac = {}, {}
+    for noise in (0.0, 0.5, 1.0, 2.0):
+        mine = [v for k, v in cells.items() if k[0] == noise]
+        assert len(mine) == 18
+        worse[noise] = sum(
+            max(r["max_error_px"] for r in c["extended"]) > max(r["max_error_px"] for r in c["conventional"])
+            for c in mine
+        )
+        jac[noise] = {
+            m: float(np.median([r["jacobian_rel_error"] for c in mine for r in c[m]]))
+            for m in ("conventional", "extended")
+        }
+    assert worse[0.0] == 0
+    claim = (
+        f"exceeds conventional's in {worse[0.5]} of 18 cells at 0.5 px, {worse[1.0]} of 18 at 1 px and all 18 at 2 px"
+    )
+    assert claim in text and worse[2.0] == 18
+    for mode in ("conventional", "extended"):
+        figures = " / ".join(f"{jac[n][mode]:.2f}" for n in (0.0, 0.5, 1.0, 2.0))
+        assert f"{mode} {figures}" in text, (mode, figures)
