@@ -430,3 +430,24 @@ def test_hardware_md_envelope_peaks_and_jacobians():
     for mode in ("conventional", "extended"):
         figures = " / ".join(f"{jac[n][mode]:.2f}" for n in (0.0, 0.5, 1.0, 2.0))
         assert f"{mode} {figures}" in text, (mode, figures)
+
+
+def test_controller_hardware_md_figures_of_the_committed_tables():
+    """docs/controller_hardware.md, "Measured with Sec. 3": the figures it quotes of the
+    committed envelope, paper-plant Table 1 and studies."""
+    text = " ".join((DOCS / "controller_hardware.md").read_text().split())
+    mean = _cells("envelope", "mean_error_px")
+    ratios = [
+        np.mean(vs) / np.mean(mean[tuple(("mode", "conventional") if k == "mode" else (k, v) for k, v in c)])
+        for c, vs in mean.items()
+        if ("mode", "extended") in c
+    ]
+    assert len(ratios) == 72 and max(ratios) < 1
+    assert f"in all 72 cells (ratio {min(ratios):.2f}-{max(ratios):.2f}), no run lost by either" in text
+    doc, _ = _table1_doc("table1_plant_paper")
+    ext = [_mean_max(doc, "projective12", s)[0] for s in SPEEDS]
+    conv = [_mean_max(doc, "conventional", s)[0] for s in SPEEDS]
+    assert "extended " + " / ".join(f"{v:.2f}" for v in ext) + " px at 150-1200 mm/s" in text
+    assert f"at most {max(np.divide(ext, conv)[1:]):.2f}x conventional's" in text
+    for name in ("hardware", "ablation", "envelope"):
+        assert not any(r["failed"] for r in read_rows(DOCS / "studies" / name).values()), name
