@@ -13,6 +13,7 @@ from avs_viz import experiments as ex
 from avs_viz.config import SCHEMA, RunConfig, canonical, config_dict, entry, resolve, settings_of
 from avs_viz.controller.config import ControllerConfig
 from avs_viz.errors import ConfigError
+from avs_viz.tracker import TrackerConfig
 from avs_viz.world.config import WorldConfig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -26,9 +27,10 @@ def _app(*args, timeout=120):
 
 def test_every_field_of_every_owner_is_one_setting_of_the_schema():
     paths = set(SCHEMA)
-    for owner, cls in (("run", RunConfig), ("world", WorldConfig), ("controller", ControllerConfig)):
+    owners = (("run", RunConfig), ("world", WorldConfig), ("controller", ControllerConfig), ("tracker", TrackerConfig))
+    for owner, cls in owners:
         for f in fields(cls):
-            if f.name in ("world", "controller"):
+            if f.name in ("world", "controller", "tracker"):
                 continue
             assert f"{owner}.{f.name}" in paths
             e = SCHEMA[f"{owner}.{f.name}"]
