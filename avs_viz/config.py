@@ -391,8 +391,9 @@ def canonical(settings: Mapping) -> dict:
     """The canonical form of settings, whose hash keys a study's row: each setting under its
     alias where it has a plain one (in the alias's unit; given in another unit, only where the
     value converts exactly), else its path; the ones equal to
-    their default left out, but those whose flag has no default of its own (``unset``: the
-    scene or preset decides) kept whenever given; the seed always; sorted by name.
+    their default left out (unless it overrides a scene or a preset given with it), but those
+    whose flag has no default of its own (``unset``: the scene or preset decides) kept
+    whenever given; the seed always; sorted by name.
 
     The same run spelled by alias, path or field name has one canonical form."""
     given: dict[str, tuple[str, object]] = {}
@@ -420,13 +421,23 @@ def canonical(settings: Mapping) -> dict:
             cname, cv = e.alias, _alias_given(value, e) if by_alias else e.alias_value(fv)
         else:
             cname, cv = e.path, fv
-        if not s.unset and e.path != "run.seed" and fv == e.default:
+        if not s.unset and e.path != "run.seed" and fv == e.default and not _overrides(settings, name, e, fv):
             given.pop(e.path, None)
             continue
         given[e.path] = (cname, cv)
     out = {cname: _plain_value(cv) for cname, cv in given.values()}
     out.setdefault("seed", 0)
     return dict(sorted(out.items()))
+
+
+def _overrides(settings: Mapping, name: str, e: Entry, fv) -> bool:
+    """Does the setting ``name`` (equal to its default) override a scene or a preset among
+    ``settings`` that would set it otherwise (``controller = "published"`` with ``guard = true``)?"""
+    layered = SCENE in settings or any(entry(k).path in PRESETS for k in settings if k != SCENE)
+    if not layered:
+        return False
+    without = resolve({k: v for k, v in settings.items() if k != name})
+    return _get(without, e) != fv
 
 
 def _exact_in_alias_unit(fv, e: Entry) -> bool:

@@ -212,3 +212,19 @@ def test_the_published_controller_is_a_preset_of_the_switches():
     assert resolve({"controller": "published", "null_gain": 1.0}).controller.null_gain == 1.0
     assert resolve({"controller": "ours"}).controller == RunConfig().controller.__class__(preset="ours")
     assert canonical({"controller": "published"}) == {"controller": "published", "seed": 0}
+
+
+def test_a_default_that_overrides_a_scene_or_a_preset_is_part_of_the_key():
+    """Two different runs never share a row: a value equal to its default is left out of the
+    canonical settings, unless a scene or a preset given with it would set it otherwise."""
+    assert canonical({"controller": "published", "guard": True}) != canonical({"controller": "published"})
+    assert resolve({"controller": "published", "guard": True}).controller.guard is True
+    assert canonical({"scene": "paper", "model": "projective", "landmarks": 5}) == {
+        "landmarks": 5,
+        "model": "projective",
+        "scene": "paper",
+        "seed": 0,
+    }
+    assert canonical({"mode": "extended"}) == {"seed": 0}  # a default over nothing is no setting
+    study = ex.load_study(ROOT / "assets" / "studies" / "published-ablation.toml")
+    assert len(study.unique_runs()) == len(study.runs)  # every variant is a run of its own
