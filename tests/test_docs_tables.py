@@ -451,3 +451,20 @@ def test_controller_hardware_md_figures_of_the_committed_tables():
     assert f"at most {max(np.divide(ext, conv)[1:]):.2f}x conventional's" in text
     for name in ("hardware", "ablation", "envelope"):
         assert not any(r["failed"] for r in read_rows(DOCS / "studies" / name).values()), name
+
+
+def test_the_readmes_fig10_figures_are_the_committed_runs():
+    """README's Fig. 10 section quotes docs/fig10.json (made with the figure)."""
+    runs = json.loads((ROOT / "docs" / "fig10.json").read_text())["runs"]
+    text = README.read_text()
+    section = " ".join(text[text.index("## The paper's Fig. 10") : text.index("## Studies")].split())
+    expected = {
+        "conventional 10.77 px": runs["conventional AVS"]["mean_error_px"],
+        "extended 2.88 px": runs["extended AVS (ours)"]["mean_error_px"],
+        "conventional 12.88 px": runs["conventional AVS, as published"]["mean_error_px"],
+        "(145 px mean)": runs["extended AVS, as published"]["mean_error_px"],
+    }
+    for words, value in expected.items():
+        assert words in section, words
+        assert agrees(re.findall(r"[\d.]+", words)[-1], value), (words, value)
+    assert runs["extended AVS, as published"]["lost"] and not runs["extended AVS (ours)"]["lost"]
