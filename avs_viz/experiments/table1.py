@@ -190,6 +190,8 @@ HARDWARE_KEYS = (
     "distortion_k1",
     "target_accel",
     "frame_drop",
+    "world",
+    "mujoco_version",
 )
 
 
@@ -197,21 +199,30 @@ def _hardware(st: dict) -> str:
     """The plant in words, e.g. ``plant paper (servo lag 16 ms, ...)``; "" for runs that predate the keys."""
     if st.get("plant") is None:
         return ""
-    ideal = st["servo_lag_ms"] == 0 and st["accel_limit"] is None and st["exposure_ms"] == 0
+    mujoco = st.get("world") == "mujoco"  # the servo's lag and acceleration are the arm's own there
+    where = f"the MuJoCo world (MuJoCo {st.get('mujoco_version')}, its arm's own dynamics), " if mujoco else ""
+    ideal = mujoco or (st["servo_lag_ms"] == 0 and st["accel_limit"] is None)
+    ideal = ideal and st["exposure_ms"] == 0
     ideal = ideal and st["distortion_k1"] == 0 and st["target_accel"] is None and st["frame_drop"] == 0
     if ideal and abs(st["plant_delay_ms"] - 1e3 * st["latency_ticks"] * ControllerConfig().dt) < 1e-6:
-        return "ideal plant, "
+        return where + "ideal plant, "
     inf = "none"
-    parts = [
-        f"servo lag {st['servo_lag_ms']:g} ms",
-        f"acceleration limit {inf if st['accel_limit'] is None else format(st['accel_limit'], 'g') + ' rad/s^2'}",
+    parts = (
+        []
+        if mujoco
+        else [
+            f"servo lag {st['servo_lag_ms']:g} ms",
+            f"acceleration limit {inf if st['accel_limit'] is None else format(st['accel_limit'], 'g') + ' rad/s^2'}",
+        ]
+    )
+    parts += [
         f"true delay {st['plant_delay_ms']:.1f} ms",
         f"exposure {st['exposure_ms']:.1f} ms",
         f"distortion k1 {st['distortion_k1']:g}",
         f"reversals {'instant' if st['target_accel'] is None else format(st['target_accel'], 'g') + ' m/s^2'}",
         f"frame drops {st['frame_drop']:g}",
     ]
-    return f"plant {st['plant']} ({', '.join(parts)}), "
+    return f"{where}plant {st['plant']} ({', '.join(parts)}), "
 
 
 def markdown(doc: dict) -> str:
