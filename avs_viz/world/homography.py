@@ -90,7 +90,7 @@ def marker_geometry(
     r"""Which of M markers k cameras (``R_cw`` (k, 3, 3), ``t_cw`` (k, 3)) draw, where and how.
 
     ``points`` (M, 8, 3): each marker's right, down and normal axes ``r, d, n``, its centre
-    ``c`` and its four corners [m] (world frame); ``size`` (M,) [m]; ``sizes`` the
+    ``c`` and its four corners [m] (world frame), or (k, M, 8, 3): each camera's; ``size`` (M,) [m]; ``sizes`` the
     decreasing texture level sizes [px]. A marker is drawn where every corner is beyond
     ``near`` [m], it is seen from its front side (``n_c . c_c < 0``), and its ROI (the
     corners' pixel bounding box, a pixel more each side for the bilinear edge, clipped to
@@ -111,8 +111,12 @@ def marker_geometry(
         ``keep`` (k, M); ``box`` (k, M, 4) ROI ``(x0, y0, x1, y1)`` [px]; ``level`` (k, M);
         ``Hm`` (k, M, 3, 3); ``depth`` (k, M): the sum of the corners' z [m] (paint order).
     """
-    k, M = len(R_cw), len(points)
-    X = (points.reshape(-1, 3) @ R_cw.transpose(0, 2, 1)).reshape(k, M, 8, 3)  # R v of every row, one product
+    k, M = len(R_cw), points.shape[-3]
+    if points.ndim == 4:  # each camera's own (the scene at each camera's time)
+        X = points.reshape(k, -1, 3) @ R_cw.transpose(0, 2, 1)
+    else:
+        X = points.reshape(-1, 3) @ R_cw.transpose(0, 2, 1)  # R v of every row, one product
+    X = X.reshape(k, M, 8, 3)
     G_rows = X[:, :, (0, 1, 3)]  # (k, M, 3, 3) rows: R r, R d, R c
     G_rows[:, :, 2] += t_cw[:, None]  # R c + t
     centre_c = G_rows[:, :, 2]  # (k, M, 3) [m]

@@ -173,11 +173,17 @@ class SceneRenderer:
             noise_offset = self.draw_noise(rng)
         return self.draw(view, noise_offset)
 
-    def views(self, T_world_cams: Sequence[np.ndarray], markers: Sequence[Marker] = ()) -> list[tuple]:
+    def views(
+        self, T_world_cams: Sequence[np.ndarray], markers: Sequence[Marker] = (), moved: tuple | None = None
+    ) -> list[tuple]:
         """What :meth:`draw` needs for each camera pose, the markers' geometry computed for
         all cameras at once; it also builds the state drawing shares (the markers' stacked
         geometry and textures, the noise bank), so that draws on several threads only read
-        it. A pose that is not a finite (4, 4) matrix raises :class:`ConfigError`."""
+        it. A pose that is not a finite (4, 4) matrix raises :class:`ConfigError`.
+
+        ``moved``: ``(i, centres)``, marker ``i`` seen by each camera with its centre at that
+        camera's row of ``centres`` (k, 3) [m] (the moving target at each sub-frame of an
+        exposure: the views of all sub-frames in one pass, as :meth:`Marker.moved_to` would give)."""
         try:
             T_wc = np.asarray(T_world_cams, dtype=float)
         except (TypeError, ValueError):
@@ -188,7 +194,7 @@ class SceneRenderer:
             raise ConfigError("camera poses must be finite")
         R_cw = T_wc[:, :3, :3].transpose(0, 2, 1)  # (k, 3, 3): world to camera, R^T
         t_cw = (-R_cw @ T_wc[:, :3, 3:])[..., 0]  # (k, 3) [m]: -R^T t
-        warps = self._marker_warps(R_cw, t_cw, markers) if len(markers) else [[] for _ in T_wc]
+        warps = self._marker_warps(R_cw, t_cw, markers, moved) if len(markers) else [[] for _ in T_wc]
         backgrounds = self._backgrounds(R_cw, t_cw)
         if self.image_noise_gray > 0:
             self.noise.bank()
@@ -230,59 +236,140 @@ class SceneRenderer:
         exposure), then distorted by the lens (:meth:`distort`), then the sensor noise at
         ``noise_offset`` (the sensor's, after the optics). Cost: one draw per view and a remap.
 
-        ``windows``: as in :meth:`draw`, only these rectangles of the result are wanted; each
-        view is drawn inside the pinhole rectangles the lens maps onto them (:meth:`lens_sources`),
-        the rest of the image is left plain. ``None``: the whole image."""
-        src = None if windows is None else self.lens_sources(windows, k1)
-        imgs = [self.draw(v, None, src) for v in views]
-        img = imgs[0]
-        if len(imgs) > 1:  # the mean, rounded half up, in integers
-            acc = img.astype(np.uint16)
-            for im in imgs[1:]:
-                acc += im
-            n = len(imgs)
-            acc += n // 2
-            acc //= n
-            img = acc.astype(np.uint8)
-        img = self.distort(img, k1)  # the whole image: the markers drawn outside the windows stay in view
+        ``windows``: as in :meth:`draw`, only these rectangles ``(x0, y0, x1, y1)`` [px] of the
+        result are wanted, and only they are made (:meth:`_exposed_windows`): each view is drawn
+        (background and markers) inside the pinhole rectangles the lens maps onto them
+        (:meth:`lens_sources`), the views are averaged there, and each window is remapped through
+        its own part of the lens's inverse map; the rest of the image is left plain. Inside the
+        windows the image is the whole image's up to the rounding of the shifted homographies
+        (see :meth:`draw`; checked open-loop in the tests). ``None``: the whole image."""
+        rects = None if windows is None else _disjoint(windows, *self._size)
+        if rects is not None and self._windowable(views):
+            img = self._exposed_windows(views, k1, rects)
+        else:  # the whole image (with the plane partly behind a camera, its whole background)
+            src = None if rects is None else self.lens_sources(rects, k1)
+            img = self._mean([self.draw(v, None, src) for v in views], None)
+            img = self.distort(img, k1)
         if noise_offset is not None:
-            self.noise.add_at(img, noise_offset, None if windows is None else _disjoint(windows, *self._size))
+            self.noise.add_at(img, noise_offset, rects)
         return img
 
-    def lens_sources(self, windows, k1: float, pad: int = 2) -> list[tuple[int, int, int, int]]:
-        """The pinhole-image rectangles ``(x0, y0, x1, y1)`` [px] a radial lens ``k1`` images onto
-        ``windows`` (the bounding boxes of each window's boundary, undistorted, ``pad`` px wider for
-        the bilinear remap); ``k1 = 0``: the windows themselves."""
+    def _windowable(self, views: Sequence[tuple]) -> bool:
+        """Whether windows of ``views`` can be drawn on their own: as in :meth:`draw`, not at a
+        background downscale and not with the background plane partly behind the camera."""
+        return self.background_downscale == 1 and not any(v[3] is not None and v[3][2] for v in views)
+
+    def _exposed_windows(self, views: Sequence[tuple], k1: float, rects: list) -> np.ndarray:
+        """:meth:`exposed` inside the disjoint ``rects`` only: each view drawn in the pinhole
+        rectangles the lens images onto them (:meth:`_draw_in`), their mean there (:meth:`_mean`),
+        and per rectangle a ``cv2.remap`` through the lens's inverse map restricted to its pixels
+        (the whole image's map, sliced: each output pixel reads the same taps as in the whole image)."""
+        src = self.lens_sources(rects, k1)
+        pinhole = self._mean([self._draw_in(v, src) for v in views], src)
         if k1 == 0.0:
-            return list(windows)
-        K = self._K
-        f, c = float(K[0, 0]), np.array([K[0, 2], K[1, 2]])
-        s = np.linspace(0.0, 1.0, 9)
-        out = []
-        for x0, y0, x1, y1 in windows:
-            xs, ys = x0 + s * (x1 - x0), y0 + s * (y1 - y0)
-            edge = np.concatenate(
-                [
-                    np.stack([xs, np.full_like(xs, y0)], 1),
-                    np.stack([xs, np.full_like(xs, y1)], 1),
-                    np.stack([np.full_like(ys, x0), ys], 1),
-                    np.stack([np.full_like(ys, x1), ys], 1),
-                ]
+            return pinhole
+        map_x, map_y = self._lens_map(k1)
+        out = self._plain()
+        plain = self.plain_color
+        for x0, y0, x1, y1 in rects:
+            cv2.remap(
+                pinhole,
+                map_x[y0:y1, x0:x1],
+                map_y[y0:y1, x0:x1],
+                cv2.INTER_LINEAR,
+                out[y0:y1, x0:x1],
+                cv2.BORDER_CONSTANT,
+                plain,
             )
-            uv = undistort_px(edge, f, c, k1)
-            if not np.isfinite(uv).all():
-                return [(0, 0, *self._size)]
-            lo, hi = np.floor(uv.min(axis=0)) - pad, np.ceil(uv.max(axis=0)) + pad
-            out.append((int(lo[0]), int(lo[1]), int(hi[0]), int(hi[1])))
         return out
 
-    def distort(self, img: np.ndarray, k1: float) -> np.ndarray:
-        """The pinhole image ``img`` seen through a radial lens ``k1`` (:mod:`avs_viz.world.lens`):
-        ``cv2.remap`` with maps from :func:`~avs_viz.world.lens.undistort_px` (each distorted
-        pixel reads the pinhole pixel the lens images there; bilinear; beyond the lens's fold
-        or the image: the plain colour). ``k1 = 0``: ``img`` itself."""
-        if k1 == 0.0:
+    def _draw_in(self, view: tuple, rects: list) -> np.ndarray:
+        """The image of one of :meth:`views` drawn only inside ``rects`` (which may overlap):
+        per rectangle, in turn, its background (the homography shifted to its origin) and the
+        markers' warps clipped to it (each homography shifted to the clipped box's origin), far
+        to near; plain elsewhere. A pixel in several rectangles is drawn whole again by each."""
+        _, _, warps, background = view
+        img = self._plain()
+        if not rects:
             return img
+        R = np.array(rects, dtype=int)  # (m, 4)
+        if background is not None:
+            level, HL = background[0], background[1]
+            tex_bg = self._bg_levels[level]
+            bg_h = np.repeat(HL[None], len(R), axis=0)  # [[1, 0, -x0], [0, 1, -y0], [0, 0, 1]] @ HL
+            bg_h[:, :2] -= R[:, :2, None] * HL[2]
+        if warps:
+            box = np.array([w[3] for w in warps], dtype=int)  # (n, 4)
+            lo = np.maximum(R[:, None, :2], box[None, :, :2])  # (m, n, 2) the clipped boxes
+            hi = np.minimum(R[:, None, 2:], box[None, :, 2:])
+            hit = (hi > lo).all(axis=2)  # (m, n)
+            Hm = np.stack([w[1] for w in warps])  # (n, 3, 3)
+            shift = lo - box[None, :, :2]  # (m, n, 2) clipped origin in the marker's ROI
+            Hc = np.repeat(Hm[None], len(R), axis=0)  # (m, n, 3, 3)
+            Hc[:, :, :2] -= shift[..., None] * Hm[None, :, 2:3]
+            lo_l, hi_l, hit_l = lo.tolist(), hi.tolist(), hit.tolist()
+        warp, inter, transparent = cv2.warpPerspective, cv2.INTER_LINEAR, cv2.BORDER_TRANSPARENT
+        plain = self.plain_color
+        for i, (x0, y0, x1, y1) in enumerate(R.tolist()):
+            if background is not None:
+                warp(tex_bg, bg_h[i], (x1 - x0, y1 - y0), img[y0:y1, x0:x1], inter, cv2.BORDER_CONSTANT, plain)
+            else:
+                img[y0:y1, x0:x1] = plain
+            if not warps:
+                continue
+            for j in (j for j, h in enumerate(hit_l[i]) if h):
+                (a0, b0), (a1, b1) = lo_l[i][j], hi_l[i][j]
+                warp(warps[j][0], Hc[i, j], (a1 - a0, b1 - b0), img[b0:b1, a0:a1], inter, transparent)
+        return img
+
+    @staticmethod
+    def _mean(imgs: list[np.ndarray], rects: list | None) -> np.ndarray:
+        """The mean of ``imgs`` (one image each sub-frame), rounded half up, in integers: of the
+        whole images (``rects`` None; a new image) or inside ``rects`` only (into the first)."""
+        if len(imgs) == 1:
+            return imgs[0]
+        n = len(imgs)
+        if rects is None:
+            acc = imgs[0].astype(np.uint16)
+            for im in imgs[1:]:
+                acc += im
+            acc += n // 2
+            acc //= n
+            return acc.astype(np.uint8)
+        out = imgs[0].copy()  # the rectangles may overlap: read from the sub-frames, write here
+        for x0, y0, x1, y1 in rects:
+            acc = imgs[0][y0:y1, x0:x1].astype(np.uint16)
+            for im in imgs[1:]:
+                acc += im[y0:y1, x0:x1]
+            acc += n // 2
+            acc //= n
+            out[y0:y1, x0:x1] = acc
+        return out
+
+    def lens_sources(self, windows, k1: float) -> list[tuple[int, int, int, int]]:
+        """The pinhole-image rectangles ``(x0, y0, x1, y1)`` [px], clipped to the image, that a
+        radial lens ``k1`` images onto ``windows`` (clipped to the image): what the bilinear remap
+        of the windows' pixels reads, from the lens's inverse map (:meth:`_lens_map`) over each
+        window, a pixel wider each side (``cv2.remap`` rounds the map to 1/32 px before taking its
+        two taps per axis); ``k1 = 0``: the windows themselves."""
+        W, H = self._size
+        wins = _disjoint(windows, W, H) if k1 != 0.0 else [tuple(w) for w in windows]
+        if k1 == 0.0:
+            return wins
+        map_x, map_y = self._lens_map(k1)
+        out = []
+        for x0, y0, x1, y1 in wins:
+            mx, my = map_x[y0:y1, x0:x1], map_y[y0:y1, x0:x1]
+            a0, a1 = max(int(np.floor(mx.min())) - 1, 0), min(int(np.ceil(mx.max())) + 2, W)
+            b0, b1 = max(int(np.floor(my.min())) - 1, 0), min(int(np.ceil(my.max())) + 2, H)
+            if a1 > a0 and b1 > b0:
+                out.append((a0, b0, a1, b1))
+        return out
+
+    def _lens_map(self, k1: float) -> tuple[np.ndarray, np.ndarray]:
+        """The lens's inverse map, (H, W) float32 each: the pinhole pixel ``(x, y)`` that
+        :func:`~avs_viz.world.lens.undistort_px` gives for each distorted pixel (-10, off the
+        image, beyond the lens's fold); cached for the last ``k1``."""
         cached = getattr(self, "_lens_maps", None)
         if cached is None or cached[0] != k1:
             W, H = self._size
@@ -291,8 +378,18 @@ class SceneRenderer:
             src = undistort_px(grid, float(K[0, 0]), np.array([K[0, 2], K[1, 2]]), k1)
             src = np.where(np.isfinite(src), src, -10.0).astype(np.float32)
             cached = self._lens_maps = (k1, np.ascontiguousarray(src[..., 0]), np.ascontiguousarray(src[..., 1]))
+        return cached[1], cached[2]
+
+    def distort(self, img: np.ndarray, k1: float) -> np.ndarray:
+        """The pinhole image ``img`` seen through a radial lens ``k1`` (:mod:`avs_viz.world.lens`):
+        ``cv2.remap`` with the maps of :meth:`_lens_map` (each distorted pixel reads the pinhole
+        pixel the lens images there; bilinear; beyond the lens's fold or the image: the plain
+        colour). ``k1 = 0``: ``img`` itself."""
+        if k1 == 0.0:
+            return img
+        map_x, map_y = self._lens_map(k1)
         return cv2.remap(
-            img, cached[1], cached[2], cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=self.plain_color
+            img, map_x, map_y, cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=self.plain_color
         )
 
     def draw_noise(self, rng: np.random.Generator) -> int:
@@ -443,7 +540,9 @@ class SceneRenderer:
     def _draw_markers(self, img: np.ndarray, R_cw: np.ndarray, t_cw: np.ndarray, markers: Sequence[Marker]) -> None:
         self._draw_warps(img, self._marker_warps(R_cw[None], t_cw[None], markers)[0])
 
-    def _marker_warps(self, R_cw: np.ndarray, t_cw: np.ndarray, markers: Sequence[Marker]) -> list[list[tuple]]:
+    def _marker_warps(
+        self, R_cw: np.ndarray, t_cw: np.ndarray, markers: Sequence[Marker], moved: tuple | None = None
+    ) -> list[list[tuple]]:
         """For each of k cameras (``R_cw`` (k, 3, 3), ``t_cw`` (k, 3)), the warps that draw
         ``markers``, far to near: ``(texture level, H (3, 3), ROI size, ROI box)``.
 
@@ -451,6 +550,12 @@ class SceneRenderer:
         far-to-near order and the lists are built here."""
         W, H = self._size
         points, size, tex = self._stacked(markers)
+        if moved is not None:  # marker i's centre (and so its corners) per camera
+            i, centres = moved
+            centres = np.asarray(centres, dtype=float).reshape(len(R_cw), 3)
+            points = np.repeat(points[None], len(R_cw), axis=0)  # (k, M, 8, 3)
+            points[:, i, 3] = centres
+            points[:, i, 4:] = centres[:, None] + markers[i]._offsets
         keep, box, li, Hm, depth = marker_geometry(
             R_cw, t_cw, points, size, self._K, W, H, self.textures._sizes_f, _NEAR
         )

@@ -139,13 +139,11 @@ class RenderVision:
         if w.config.exposure_s <= 0.0:
             return None
         qs, targets = w.exposure_state(w.EXPOSURE_SUBFRAMES)
-        left, right = [], []
-        for q, p in zip(qs, targets):
-            sub = [m.moved_to(p) if m.kind == "target" else m for m in markers]
-            view_l, view_r = self.renderer.views(w._pose(q)[1], sub)
-            left.append(view_l)
-            right.append(view_r)
-        return left, right
+        poses = [T for q in qs for T in w._pose(q)[1]]  # left, right of each sub-frame
+        it = [i for i, m in enumerate(markers) if m.kind == "target"]
+        moved = (it[0], np.repeat(targets, 2, axis=0)) if it else None
+        views = self.renderer.views(poses, markers, moved)  # all sub-frames' geometry in one pass
+        return views[0::2], views[1::2]
 
     def calibration_points(self, rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Landmarks and calibration marks found in both images of a fresh whole frame at the
@@ -178,12 +176,13 @@ class RenderVision:
         """
         markers, poses = self._scene()
         r = self.renderer
-        view_l, view_r = r.views(poses, markers)  # shared state built here; the threads only read it
+        # the views (and the shared state drawing reads, built here: the threads only read it)
+        exposure = self._exposure_views(markers)
+        view_l, view_r = r.views(poses, markers) if exposure is None else exposure
         noise = (r.draw_noise(self.rng), r.draw_noise(self.rng))
         k1 = self.world.config.distortion_k1
-        exposure = self._exposure_views(markers)
-        if exposure is not None or k1 != 0.0:  # sub-frames over the exposure, through the lens
-            view_l, view_r = exposure if exposure is not None else ([view_l], [view_r])
+        if exposure is None and k1 != 0.0:  # through the lens
+            view_l, view_r = [view_l], [view_r]
 
         size = (self.world.camera.width, self.world.camera.height)
 
