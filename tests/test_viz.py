@@ -500,3 +500,32 @@ def test_a_child_whose_simulation_cannot_start_is_refused_with_its_message(monke
         assert loop.stats()["fault"] is None and not loop.applied_settings()["compare"]
     finally:
         loop.close()
+
+
+def test_a_loop_behind_real_time_says_its_pace_and_plots_simulated_time():
+    """A tick that takes longer than its period: the status line says the simulation's pace
+    (simulated over wall seconds) as "0.NNx real time"; the plots' time stays simulated time."""
+    from avs_viz.viz.loop import ControlLoop, pace_text
+
+    loop = ControlLoop(_run()).start(thread=False)
+    sim_tick = loop.sim.tick
+    slow = 2.0 * loop.dt  # each tick takes two periods of wall time
+
+    def tick():
+        t_end = time.perf_counter() + slow
+        out = sim_tick()
+        time.sleep(max(t_end - time.perf_counter(), 0.0))
+        return out
+
+    loop.sim.tick = tick
+    t0 = time.perf_counter()
+    loop.run(num_steps=25)  # paced by run(): behind, it does not wait
+    wall = time.perf_counter() - t0
+    st = loop.stats()
+    expected = 25 * loop.dt / wall  # simulated over wall seconds
+    assert 0.4 < st["pace"] < 0.55 and abs(st["pace"] - expected) < 0.05, (st["pace"], expected)
+    line = loop.status_lines()
+    assert f"{st['pace']:.2f}x real time" in line
+    h = np.asarray(loop.history)
+    np.testing.assert_allclose(np.diff(h[:, 0]), loop.dt, rtol=1e-9)  # the plots' x: simulated seconds
+    assert pace_text(1.0) == pace_text(None) == "" and "0.53x real time" in pace_text(0.53)

@@ -46,6 +46,7 @@ IMAGE_HZ = 10.0  # camera images (GUI and frustums)
 PLOT_HZ = 4.0
 STATUS_HZ = 4.0
 NOTICE_S = 8.0  # [s] a notice stays this long in the status line
+BEHIND_PACE = 0.95  # the status line says the pace when the simulation runs slower than this x real time
 COMPARE_OFF = "off"
 
 _SETTINGS = {s.name: s for s in WIDGETS}
@@ -273,15 +274,18 @@ class ControlLoop:
 
     def stats(self) -> dict[str, Any]:
         """Loop statistics: ``ticks`` (simulation ticks since start), ``rate_hz`` (over the
-        last ~2 s), the control thread's work per tick ``mean_tick_ms`` and its parts
-        ``mean_sim_ms`` (the simulations), ``mean_scene_ms`` (the scene's state copied, or
-        drawn when paused) and ``mean_image_ms`` (handing the images over); ``scene_draw_ms``
+        last ~2 s), ``pace`` (simulated seconds per wall second over the same ticks: 1 at real
+        time, below when a tick takes longer than its period), the control thread's work per
+        tick ``mean_tick_ms`` and its parts ``mean_sim_ms`` (the simulations), ``mean_scene_ms``
+        (the scene's state copied, or drawn when paused) and ``mean_image_ms`` (handing the
+        images over); ``scene_draw_ms``
         and ``image_draw_ms`` (the last drawing of each, off the control thread while
         running), ``running``, ``fault`` (message or None), ``clients``."""
         with self._lock:
             s = dict(self._stats)
         if time.perf_counter() - s.pop("last_tick", 0.0) > 0.5:
             s["rate_hz"] = 0.0  # paused or faulted: no ticks
+            s.pop("pace", None)
         s["clients"] = self._view_clients()
         return s
 
@@ -392,6 +396,7 @@ class ControlLoop:
             self._stats.update(
                 ticks=self.ticks_total,
                 rate_hz=float(rate),
+                pace=float(rate * self.dt),  # simulated seconds per wall second (each tick advances dt)
                 last_tick=t3,
                 mean_sim_ms=float(ms[0]),
                 mean_scene_ms=float(ms[1]),
@@ -611,6 +616,7 @@ class ControlLoop:
             + (f" · compared with **{self.sim2.run_config.controller.mode}**" if self.sim2 is not None else ""),
             f"loop {st['rate_hz']:.1f} Hz · {st['mean_tick_ms']:.1f} ms/tick (sim {st['mean_sim_ms']:.1f}, "
             f"scene {st['mean_scene_ms']:.1f}, images {st['mean_image_ms']:.1f}) · t = {self.sim.world.t:.1f} s"
+            + pace_text(st.get("pace"))
             + (
                 f" · drawn on their threads: scene {st['scene_draw_ms']:.1f}, images {st['image_draw_ms']:.1f} ms"
                 if "scene_draw_ms" in st and "image_draw_ms" in st
@@ -636,6 +642,16 @@ class ControlLoop:
         if self._fault is not None:
             lines.append(f"⛔ **FAULT, loop paused**: `{self._fault}` (Start retries, Reset rebuilds)")
         return "  \n".join(lines)
+
+
+def pace_text(pace: float | None) -> str:
+    """The status line's note of a loop behind real time: `` · ⏱ **0.53x real time** (simulated
+    time)`` when ``pace`` (simulated seconds per wall second) is below :data:`BEHIND_PACE`, else
+    nothing (also without a pace: paused, or before two ticks). The plots' time axis is the
+    simulated time (the records' ``t``) either way."""
+    if pace is None or not (0.0 < pace < BEHIND_PACE):
+        return ""
+    return f" · ⏱ **{pace:.2f}x real time** (the plots' time is simulated)"
 
 
 def _end(sim) -> None:
