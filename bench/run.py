@@ -4,7 +4,7 @@
     python bench/run.py            # full run, a few minutes
     python bench/run.py --quick    # fewer repeats and shorter runs (CI smoke, < 1 min)
     python bench/run.py --json bench.json
-    python bench/run.py --only stages,sweep   # parts: startup, stages, viser, demo, rtf, sweep, scaling
+    python bench/run.py --only stages,sweep   # parts: startup, stages, viser, demo, rtf, sweep, plants, scaling
 
 Plain Python, ``time.perf_counter`` and no extra service. Every stage is timed on the real
 objects: a :class:`~avs_viz.sim.Simulation` is built, explores, tracks for a while, and
@@ -926,6 +926,62 @@ def sweep_rows(seeds: int, duration: float, jobs_list: list[int], speeds: tuple 
     return rows
 
 
+# ---------------------------------------------------------------------------- plants
+#: The plant factors timed one at a time (``python bench/run.py --only plants``): the paper
+#: preset's settings for each (``frame_drop``, 0 in the preset, at 0.1), then all of the preset.
+PLANT_FACTORS = (
+    ("ideal", {}),
+    ("exposure", {"exposure_s": 1.0 / 60.0}),
+    ("distortion", {"distortion_k1": -0.05}),
+    ("frame drops", {"frame_drop": 0.1}),
+    ("lag", {"servo_tau_s": 0.016, "accel_limit": 7.5, "plant_delay_s": 0.050}),
+    ("paper", None),
+)
+
+
+def plant_rows(ticks: int, speed_mm_s: float = 900.0, block: int = 10) -> list[Row]:
+    """The render-vision tick on the ideal plant, with each plant factor alone and on the paper
+    plant (all of them), at ``speed_mm_s``: one simulation per plant, all built first, then
+    ticked in turns of ``block`` ticks so that a change in the machine's load reaches all alike."""
+    from avs_viz.world.config import plant_preset
+
+    sims = []
+    for name, changes in PLANT_FACTORS:
+        world = plant_preset("paper") if changes is None else changes
+        sim = build_sim("render", speed_mm_s=speed_mm_s, **world)
+        for _ in range(5):
+            sim.tick()
+        sims.append((name, sim, []))
+    perf, cpu_time = time.perf_counter, time.process_time
+    cpu = {name: 0.0 for name, _, _ in sims}  # the process's CPU time (both camera threads) per plant [s]
+    for _ in range(max(1, ticks // block)):
+        for name, sim, samples in sims:
+            c0 = cpu_time()
+            for _ in range(block):
+                t0 = perf()
+                sim.tick()
+                samples.append(perf() - t0)
+            cpu[name] += cpu_time() - c0
+    rows = []
+    ideal_mean = float(np.mean(sims[0][2]))
+    ideal_cpu = cpu["ideal"] / len(sims[0][2])
+    for name, sim, samples in sims:
+        mean = float(np.mean(samples))
+        cpu_tick = cpu[name] / len(samples)
+        what = {"ideal": "the ideal plant", "paper": "the paper plant (all together)"}.get(name, f"{name} alone")
+        row = make_row(
+            f"plant/{name.replace(' ', '_')}",
+            f"render tick at {speed_mm_s:g} mm/s, {what}",
+            samples,
+            1.0,
+            note=f"mean {1e3 * mean:.2f} ms ({mean / ideal_mean:.2f}x the ideal's), real-time factor "
+            f"{sim.dt / mean:.2f}; CPU {1e3 * cpu_tick:.2f} ms per tick ({cpu_tick / ideal_cpu:.2f}x)",
+        )
+        rows.append(row)
+        sim.world.close()
+    return rows
+
+
 # ---------------------------------------------------------------------------- scaling
 def scaling_rows(landmarks: tuple, sizes: tuple, ticks: int, visions=("geometric", "render")) -> list[Row]:
     """Tick time against the number of landmarks and the image size."""
@@ -1015,6 +1071,7 @@ class Settings:
     warm_ticks: int = 15  # tracking ticks before the capture starts
     sweep_speeds: tuple | None = None  # None: the six of Table 1
     sweep_jobs: tuple | None = None  # None: 1 and every core
+    plant_ticks: int = 300  # render ticks timed per plant factor
 
     @classmethod
     def make(cls, quick: bool) -> Settings:
@@ -1034,6 +1091,7 @@ class Settings:
                 10,
                 startup_repeats=1,
                 demo_seconds=4.0,
+                plant_ticks=20,
             )
         return cls(
             False,
@@ -1054,7 +1112,7 @@ class Settings:
 
 
 def run_all(
-    settings: Settings, parts=("startup", "stages", "viser", "demo", "rtf", "sweep", "scaling"), log=print
+    settings: Settings, parts=("startup", "stages", "viser", "demo", "rtf", "sweep", "plants", "scaling"), log=print
 ) -> dict:
     """Run the chosen parts; returns the report dict (machine, settings, rows, goals)."""
     t_start = time.perf_counter()
@@ -1092,6 +1150,9 @@ def run_all(
         jobs = sorted({1, os.cpu_count() or 1}) if s.sweep_jobs is None else list(s.sweep_jobs)
         log(f"Table 1 sweep ({s.sweep_seeds} seed(s), {s.sweep_duration:g} s runs, jobs {jobs}) ...")
         rows += sweep_rows(s.sweep_seeds, s.sweep_duration, jobs, s.sweep_speeds)
+    if "plants" in parts:
+        log(f"render tick on each plant factor ({s.plant_ticks} ticks each) ...")
+        rows += plant_rows(s.plant_ticks)
     if "scaling" in parts:
         log("scaling with landmarks and image size ...")
         rows += scaling_rows(s.scale_landmarks, s.scale_sizes, s.scale_ticks)
@@ -1138,6 +1199,7 @@ SECTIONS = (
     ("rss/", "Resident memory of a headless run"),
     ("rtf/", "Headless throughput"),
     ("sweep/", "Table 1 sweep wall time"),
+    ("plant/", "Render vision on each plant: the cost of each plant factor"),
     ("scale/", "Scaling: tick time against landmarks and image size"),
     ("lever/", "What-if: the settings that dominate render mode (not what the simulation runs)"),
 )
@@ -1192,7 +1254,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", type=Path, metavar="FILE", help="also write the report as JSON")
     p.add_argument(
         "--only",
-        default="startup,stages,viser,demo,rtf,sweep,scaling",
+        default="startup,stages,viser,demo,rtf,sweep,plants,scaling",
         help="comma-separated parts to run (default: %(default)s)",
     )
     args = p.parse_args(argv)

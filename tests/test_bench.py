@@ -55,6 +55,12 @@ STAGES = {
     "demo/compare_tick",
     "rss/geometric",
     "rss/render",
+    "plant/ideal",
+    "plant/exposure",
+    "plant/distortion",
+    "plant/frame_drops",
+    "plant/lag",
+    "plant/paper",
 }
 
 
@@ -89,6 +95,7 @@ def test_every_stage_reports_a_finite_positive_time(bench, tmp_path):
         sweep_jobs=(1,),
         startup_repeats=1,
         demo_seconds=2.0,
+        plant_ticks=10,
     )
     report = bench.run_all(s, log=lambda msg: None)
     rows = {r["key"]: r for r in report["rows"]}
