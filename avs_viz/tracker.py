@@ -400,15 +400,20 @@ class StereoFeatureTracker:
         return self.near.windows(image_size, self.pred)
 
     def track(self, gray: np.ndarray, full_image=None):
-        """Track in ``gray``; when a feature is lost, the wider searches run in
-        ``full_image()`` if given (``gray`` may then hold only the :meth:`windows`)."""
+        """Track in ``gray``; when a feature is lost, the wider searches run in images from
+        ``full_image`` if given (``gray`` may then hold only the :meth:`windows`):
+        ``full_image(windows)`` for the wide searches (an image holding at least those
+        rectangles), ``full_image()`` (the whole image) for a whole-image search."""
         res = self.near.track(gray, self.pred)
         uv, ok, score = res.uv.copy(), res.ok.copy(), res.score.copy()
         lost = ~ok
         if lost.any():
-            if full_image is not None:
-                gray = full_image()
             pred = np.where(lost[:, None], self.pred, np.nan)
+            whole = full_image is None
+            if not whole:
+                wide_windows = self.wide.windows(gray.shape[::-1], pred)
+                if wide_windows:
+                    gray = full_image(wide_windows)
             wide = self.wide.track(gray, pred)
             take = lost & wide.ok
             uv[take], ok[take], score[take] = wide.uv[take], True, wide.score[take]
@@ -416,6 +421,8 @@ class StereoFeatureTracker:
             if long_lost.size:
                 i = int(long_lost[self._turn % long_lost.size])
                 self._turn += 1
+                if not whole:
+                    gray = full_image()
                 h, w = gray.shape
                 query = np.full((len(uv), 2), np.nan)
                 query[i] = (w / 2.0, h / 2.0)

@@ -25,8 +25,9 @@ SPEEDS = (150.0, 600.0, 1200.0)
 
 
 def _recorded_states(speed_mm_s: float, ticks: int = 12, every: int = 2, **plant):
-    """From a closed-loop paper-plant run at ``speed_mm_s``: per recorded tick and camera, the
-    views of the exposure's sub-frames, a copy of the camera's tracker, and the noise offset."""
+    """From a closed-loop paper-plant run at ``speed_mm_s`` (its settings changed by ``plant``):
+    per recorded tick and camera, the views of the exposure's sub-frames, a copy of the camera's
+    tracker, and the noise offset."""
     sim = Simulation(
         RunConfig(duration=3.0, settle_s=0.3, seed=3).with_(
             vision="render", speed_mm_s=speed_mm_s, **(plant_preset("paper") | plant)
@@ -52,8 +53,9 @@ def _recorded_states(speed_mm_s: float, ticks: int = 12, every: int = 2, **plant
 
 @pytest.mark.parametrize("speed", SPEEDS)
 def test_windowed_exposure_and_lens_equal_the_whole_image_on_recorded_states(speed):
-    r, k1, size, states = _recorded_states(speed)
-    sq, n_px, worst, d_uv, compared = 0.0, 0, 0, [], 0
+    # the target hidden for a while: its lost ticks' wide searches are compared too
+    r, k1, size, states = _recorded_states(speed, occlusions=(("target", 0, 0.2, 0.5),))
+    sq, n_px, worst, d_uv, compared, with_lost = 0.0, 0, 0, [], 0, 0
     for views, tracker, offset in states:
         wins = tracker.windows(size)
         part = r.exposed(views, k1, offset, wins)  # the windowed path
@@ -63,16 +65,25 @@ def test_windowed_exposure_and_lens_equal_the_whole_image_on_recorded_states(spe
             sq += float((d * d).sum())
             n_px += d.size
             worst = max(worst, int(np.abs(d).max()))
-        # the same tracker on each image (a lost feature's wider searches get the whole image)
+
+        # the same tracker on each image (a lost feature's wide searches get their windows, a
+        # whole-image search the whole image)
+        def wider(windows=None, views=views, offset=offset, whole=whole):
+            return whole if windows is None else r.exposed(views, k1, offset, windows)
+
         ta, tb = copy.deepcopy(tracker), copy.deepcopy(tracker)
-        uv_a, ok_a = ta.track(part, lambda w=whole: w)
+        uv_a, ok_a = ta.track(part, wider)
         uv_b, ok_b = tb.track(whole)
         assert np.array_equal(ok_a, ok_b)
         d_uv.append(np.abs(uv_a[ok_a] - uv_b[ok_b]).max(initial=0.0))
         compared += int(ok_a.sum())
+        with_lost += int(not ok_b.all())
     rms = np.sqrt(sq / n_px)
-    print(f"{speed:g} mm/s: {len(states)} images, RMS {rms:.4f} grey, max {worst}, max |d uv| {max(d_uv):.4f} px")
-    assert compared > 5 * len(states)  # most features were found and compared
+    print(
+        f"{speed:g} mm/s: {len(states)} images ({with_lost} with a feature lost), RMS {rms:.4f} grey, "
+        f"max {worst}, max |d uv| {max(d_uv):.4f} px"
+    )
+    assert compared > 5 * len(states) and with_lost > 0  # most features were found and compared
     assert rms <= 1.0 and worst <= 8
     assert max(d_uv) <= 0.05
 

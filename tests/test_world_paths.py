@@ -277,15 +277,15 @@ def test_tracker_reads_only_its_windows():
 
 def test_lost_feature_gets_the_whole_image(monkeypatch):
     """Render vision draws only the near windows while all is found; a lost feature's wider
-    searches run in the whole image (asked for only then), and the run equals one that
-    always draws the whole image."""
+    searches run in an image asked for only then (its wide windows, or the whole image for a
+    whole-image search), and the run equals one that always draws the whole image."""
     calls = []
     orig_track = _StereoFeatureTracker.track
 
     def counting_track(self, gray, full_image=None):
-        def whole():
+        def whole(*windows):
             calls.append(1)
-            return full_image()
+            return full_image(*windows)
 
         return orig_track(self, gray, None if full_image is None else whole)
 

@@ -167,9 +167,11 @@ class RenderVision:
     def measure(self) -> TrackedFeatures:
         """Render and track both images, the right one on a second thread (``camera_thread``).
 
-        While every feature is found, only the trackers' search windows are rendered (the
-        whole image's pixels, see :meth:`SceneRenderer.draw`; ``images`` then holds them on a
-        plain ground); a lost feature gets the whole image for its wider searches. OpenCV
+        Only the trackers' search windows are rendered (the whole image's pixels, see
+        :meth:`SceneRenderer.draw` and, over an exposure or through a lens,
+        :meth:`SceneRenderer.exposed`; ``images`` then holds them on a plain ground): the near
+        windows, then a lost feature's wide windows; the whole image only for a whole-image
+        search. OpenCV
         releases the GIL in its rendering and matching calls, so the two cameras run side by
         side. The random draws stay in their sequential order (left image noise, right image
         noise, then the pixel noise of both), so a run is the same with or without the thread.
@@ -193,8 +195,11 @@ class RenderVision:
             else:
                 drawn = [r.draw(view, offset, tracker.windows(size))]
 
-            def full_image():
-                drawn.append(r.exposed(view, k1, offset) if isinstance(view, list) else r.draw(view, offset))
+            def full_image(windows=None):  # the wide searches' windows, or the whole image
+                if isinstance(view, list):
+                    drawn.append(r.exposed(view, k1, offset, windows))
+                else:
+                    drawn.append(r.draw(view, offset, windows))
                 return drawn[-1]
 
             result = tracker.track(drawn[0], full_image)
