@@ -59,6 +59,12 @@ GOALS = (
     ("default Table 1 sweep (geometric) on one core <= 40 s", "sweep/jobs=1", 40.0, "s"),
     ("resident memory of a headless run <= 120 MB", "rss/geometric", 120.0, "MB"),
     ("demo, render vision + compare, control thread per tick <= 10 ms", "demo/compare_tick", 10.0, "ms"),
+    (
+        "demo, paper plant, render vision + compare, control thread per tick <= 20 ms",
+        "demo/paper/compare_tick",
+        20.0,
+        "ms",
+    ),
 )
 
 
@@ -841,14 +847,25 @@ def _first_live_update(port: int, t0: float, timeout_s: float, listen_s: float =
 
 def demo_rows(seconds: float) -> list[Row]:
     """The demo's control thread in render vision with the compare arm, no client: its own
-    work per tick (``DemoApp.stats()``), read after ``seconds`` of running."""
+    work per tick (``DemoApp.stats()``), read after ``seconds`` of running; on the ideal
+    plant (``demo/...``) and on the paper plant (``demo/paper/...``, ``--plant paper``)."""
+    from avs_viz.config import RunConfig
+    from avs_viz.world.config import plant_preset
+
+    run = RunConfig(duration=20.0).with_(vision="render")
+    rows = _demo_rows(run, seconds, "demo")
+    paper = _demo_rows(run.with_(**plant_preset("paper")), seconds, "demo/paper")
+    for r in paper:
+        r.stage = r.stage.replace("control thread", "paper plant: control thread", 1)
+    return rows + paper
+
+
+def _demo_rows(run, seconds: float, prefix: str) -> list[Row]:
     import contextlib
     import io
 
-    from avs_viz.config import RunConfig
     from avs_viz.viz.app import DemoApp
 
-    run = RunConfig(duration=20.0).with_(vision="render")
     with contextlib.redirect_stdout(io.StringIO()):
         app = DemoApp(run, host="127.0.0.1", port=0, light=True, compare="conventional").start()
     try:
@@ -861,7 +878,7 @@ def demo_rows(seconds: float) -> list[Row]:
     tick = st["mean_tick_ms"]
     rows = [
         Row(
-            "demo/compare_tick",
+            f"{prefix}/compare_tick",
             "control thread work per tick (simulations + scene + images)",
             tick,
             tick,
@@ -869,7 +886,8 @@ def demo_rows(seconds: float) -> list[Row]:
             int(st.get("ticks", 0)),
             1.0,
             "ms",
-            note=f"loop rate {st.get('rate_hz', float('nan')):.1f} Hz; {st.get('ticks', 0)} ticks in {seconds:g} s",
+            note=f"loop rate {st.get('rate_hz', float('nan')):.1f} Hz, pace {st.get('pace', float('nan')):.2f}x real "
+            f"time; {st.get('ticks', 0)} ticks in {seconds:g} s",
         )
     ]
     for key, label in (
@@ -878,7 +896,7 @@ def demo_rows(seconds: float) -> list[Row]:
         ("scene_draw_ms", "  for comparison: the scene drawn on its thread (last tick, not in the sum)"),
     ):
         if key in st:
-            rows.append(Row(f"demo/{key}", label, st[key], st[key], st[key], int(st.get("ticks", 0)), 1.0, "ms"))
+            rows.append(Row(f"{prefix}/{key}", label, st[key], st[key], st[key], int(st.get("ticks", 0)), 1.0, "ms"))
     return rows
 
 

@@ -53,6 +53,7 @@ STAGES = {
     "startup/page",
     "startup/ticking",
     "demo/compare_tick",
+    "demo/paper/compare_tick",
     "rss/geometric",
     "rss/render",
     "plant/ideal",
