@@ -139,13 +139,11 @@ class RenderVision:
         if w.config.exposure_s <= 0.0:
             return None
         qs, targets = w.exposure_state(w.EXPOSURE_SUBFRAMES)
-        left, right = [], []
-        for q, p in zip(qs, targets):
-            sub = [m.moved_to(p) if m.kind == "target" else m for m in markers]
-            view_l, view_r = self.renderer.views(w._pose(q)[1], sub)
-            left.append(view_l)
-            right.append(view_r)
-        return left, right
+        poses = [T for q in qs for T in w._pose(q)[1]]  # left, right of each sub-frame
+        it = [i for i, m in enumerate(markers) if m.kind == "target"]
+        moved = (it[0], np.repeat(targets, 2, axis=0)) if it else None
+        views = self.renderer.views(poses, markers, moved)  # all sub-frames' geometry in one pass
+        return views[0::2], views[1::2]
 
     def calibration_points(self, rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Landmarks and calibration marks found in both images of a fresh whole frame at the
@@ -169,21 +167,24 @@ class RenderVision:
     def measure(self) -> TrackedFeatures:
         """Render and track both images, the right one on a second thread (``camera_thread``).
 
-        While every feature is found, only the trackers' search windows are rendered (the
-        whole image's pixels, see :meth:`SceneRenderer.draw`; ``images`` then holds them on a
-        plain ground); a lost feature gets the whole image for its wider searches. OpenCV
+        Only the trackers' search windows are rendered (the whole image's pixels, see
+        :meth:`SceneRenderer.draw` and, over an exposure or through a lens,
+        :meth:`SceneRenderer.exposed`; ``images`` then holds them on a plain ground): the near
+        windows, then a lost feature's wide windows; the whole image only for a whole-image
+        search. OpenCV
         releases the GIL in its rendering and matching calls, so the two cameras run side by
         side. The random draws stay in their sequential order (left image noise, right image
         noise, then the pixel noise of both), so a run is the same with or without the thread.
         """
         markers, poses = self._scene()
         r = self.renderer
-        view_l, view_r = r.views(poses, markers)  # shared state built here; the threads only read it
+        # the views (and the shared state drawing reads, built here: the threads only read it)
+        exposure = self._exposure_views(markers)
+        view_l, view_r = r.views(poses, markers) if exposure is None else exposure
         noise = (r.draw_noise(self.rng), r.draw_noise(self.rng))
         k1 = self.world.config.distortion_k1
-        exposure = self._exposure_views(markers)
-        if exposure is not None or k1 != 0.0:  # sub-frames over the exposure, through the lens
-            view_l, view_r = exposure if exposure is not None else ([view_l], [view_r])
+        if exposure is None and k1 != 0.0:  # through the lens
+            view_l, view_r = [view_l], [view_r]
 
         size = (self.world.camera.width, self.world.camera.height)
 
@@ -194,8 +195,11 @@ class RenderVision:
             else:
                 drawn = [r.draw(view, offset, tracker.windows(size))]
 
-            def full_image():
-                drawn.append(r.exposed(view, k1, offset) if isinstance(view, list) else r.draw(view, offset))
+            def full_image(windows=None):  # the wide searches' windows, or the whole image
+                if isinstance(view, list):
+                    drawn.append(r.exposed(view, k1, offset, windows))
+                else:
+                    drawn.append(r.draw(view, offset, windows))
                 return drawn[-1]
 
             result = tracker.track(drawn[0], full_image)
