@@ -47,6 +47,8 @@ def make_world(run: RunConfig, seeds: Sequence[np.random.SeedSequence], camera_t
 
 def mujoco_version() -> str | None:
     """MuJoCo's version, or None when it is not installed."""
+    from .world import mujoco as _offscreen  # noqa: F401  (MUJOCO_GL before MuJoCo's first import)
+
     try:
         import mujoco
     except ImportError:

@@ -21,7 +21,6 @@ import avs_viz.world.mujoco  # noqa: F401  (picks the offscreen GL backend befor
 pytest.importorskip("mujoco")
 
 from avs_viz.config import WorldConfig  # noqa: E402
-from avs_viz.errors import ConfigError  # noqa: E402
 from avs_viz.tracker import TrackerConfig  # noqa: E402
 from avs_viz.world.mujoco.render import StereoRenderer  # noqa: E402
 from avs_viz.world.mujoco.world import MujocoWorld  # noqa: E402
@@ -193,11 +192,81 @@ def test_bad_commands_hold_the_joints_and_are_reported():
     assert np.all(np.abs(mw.plant.u_active) <= mw.joint_limits().velocity)
 
 
-def test_unmodelled_settings_are_refused():
-    with pytest.raises(ConfigError):
-        MujocoWorld(WorldConfig(exposure_s=0.01), np.random.default_rng(0))
-    with pytest.raises(ConfigError):
-        MujocoWorld(WorldConfig(distortion_k1=0.1), np.random.default_rng(0))
+def test_a_mark_seen_through_the_lens_is_tracked_at_its_distorted_projection():
+    """Barrel distortion (k1 = -0.05, the paper preset's): MuJoCo's pinhole images remapped
+    through the project's lens model (a wider pinhole render: the lens reads beyond the
+    edges) put every mark where the truth projects it (pinhole, then ``distort_px``, as the
+    kinematic world's ``_project``). Templates cut from the kinematic renderer's distorted
+    image at the kinematic world's distorted projections, found in MuJoCo's distorted image
+    at MuJoCo's. The lens moves these marks by up to 2.9 px: a map the wrong way round (or
+    none) would be off by that much."""
+    k1 = -0.05
+    c = WorldConfig(distortion_k1=k1)
+    w = World(c, np.random.default_rng(0))
+    mw = MujocoWorld(c, np.random.default_rng(0))
+    kin = SceneRenderer(w.camera, w.background_plane(), seed=0, image_noise_gray=0.0, gray=True)
+    mj = StereoRenderer(mw.model, mw.scene.camera_ids, c.width, c.height, camera=mw.camera)
+    markers = w.scene_markers(w.static_markers())
+    pinhole = MujocoWorld(WorldConfig(), np.random.default_rng(0))
+    errors, moved = [], []
+    for q in [w.q0] + [w.q0 + d for d in np.random.default_rng(5).normal(0.0, 0.02, (3, 7))]:
+        w.q = mw.q = q
+        images_mj = mj.gray(mw.data, k1=k1)
+        views = kin.views(w.camera_poses(), markers)
+        pk, pm, p0 = w.project(q), mw.project(q), pinhole.project(q)
+        for side, img in zip((0, 1), images_mj):
+            img_kin = kin.exposed([views[side]], k1)
+            uv_k = np.vstack([[pk.target_left, pk.target_right][side], [pk.landmarks_left, pk.landmarks_right][side]])
+            uv_m = np.vstack([[pm.target_left, pm.target_right][side], [pm.landmarks_left, pm.landmarks_right][side]])
+            uv_0 = np.vstack([[p0.target_left, p0.target_right][side], [p0.landmarks_left, p0.landmarks_right][side]])
+            assert np.abs(uv_m - uv_k).max() < 1e-5  # the same lens on the same projections
+            tracker = TrackerConfig().near_tracker(8)
+            tracker.init(img_kin, uv_k)
+            res = tracker.track(img, uv_m)
+            assert res.ok.all()
+            errors.append(res.uv - uv_m)
+            moved.append(np.hypot(*(uv_m - uv_0).T))
+    e = np.concatenate(errors)
+    assert np.concatenate(moved).max() > 2.0  # the lens matters here
+    # measured (104 marks): bias below 0.01 px per axis, median 0.037 px, rms 0.056, the worst 0.15 px
+    assert np.abs(e.mean(axis=0)).max() < 0.03
+    assert np.median(np.hypot(*e.T)) < 0.1
+    assert np.hypot(*e.T).max() < 0.5
+    mj.close()
+
+
+def test_the_exposure_blurs_over_the_recorded_joints_and_the_target_path():
+    """An exposure of 1/60 s with the arm and the target moving (1200 mm/s): the joints
+    recorded at the sub-frame times lie on the physics' path (the tick's start and end
+    exactly at its ends), and render vision tracks the blurred target at the projection of
+    the exposure's midpoint (where geometric vision puts it), not at the projection now."""
+    from avs_viz.world.mujoco.vision import MujocoRenderVision
+
+    c = WorldConfig(exposure_s=1.0 / 60.0, speed_mm_s=1200.0)
+    mw = MujocoWorld(c, np.random.default_rng(0))
+    vision = MujocoRenderVision(mw, 0.0, np.random.default_rng(1))
+    mw.target_moving = True
+    q_start = mw.q
+    st = mw.plant.advance(mw.t, mw.dt, at=np.array([mw.t - 0.01, mw.t, mw.t + mw.dt]))
+    assert np.array_equal(st.q_at[0], q_start) and np.array_equal(st.q_at[1], q_start)
+    assert np.array_equal(st.q_at[2], st.q)
+    off_now, off_mid = [], []
+    for i in range(8):
+        mw.plant.command(np.full(7, 0.1), t_image=mw.t)  # in force a tick later (the delay)
+        mw.step()
+        times, q_at = mw.exposure_q
+        assert len(times) == World.EXPOSURE_SUBFRAMES + 1 and q_at.shape == (len(times), 7)
+        if i >= 2:  # the arm moves: earlier than the tick's end, it was elsewhere
+            assert np.all(np.abs(q_at - mw.q).max(axis=1) > 1e-5)
+        m = vision.measure()
+        qm, pm = mw.exposure_state(1)
+        mid, now = mw.project(qm[0], pm[0]), mw.project()
+        off_mid.append(np.hypot(*(m.target_left - mid.target_left)))
+        off_now.append(np.hypot(*(m.target_left - now.target_left)))
+    # measured: within 0.09 px of the midpoint's projection, 1.3 px or more from now's
+    assert max(off_mid) < 0.5
+    assert min(off_now) > 0.8
+    vision.close()
 
 
 def test_mujoco_is_imported_by_its_package_alone():

@@ -31,6 +31,8 @@ class MujocoStep:
         speed_frac: the largest ``max_i |u_i| / v_i`` of the commands in force, as given.
         finite: every command in force was finite and of the arm's shape.
         switches: commands that took effect during the period.
+        q_at: joints at the times asked for (``advance(..., at=...)``), (K, n) [rad], linear
+            between physics steps (before the period: its start); ``None`` when none were asked for.
     """
 
     q: np.ndarray
@@ -39,6 +41,7 @@ class MujocoStep:
     speed_frac: float
     finite: bool
     switches: int
+    q_at: np.ndarray | None = None
 
 
 class MujocoPlant:
@@ -92,12 +95,19 @@ class MujocoPlant:
         """Queue a command computed from the image taken at ``t_image`` [s]; returns its switch time [s]."""
         return self.queue.command(u, t_image)
 
-    def advance(self, t0: float, dt: float) -> MujocoStep:
+    def advance(self, t0: float, dt: float, at: np.ndarray | None = None) -> MujocoStep:
         """Step the physics over ``[t0, t0 + dt]`` [s] (``substeps`` steps), switching commands
-        at the step nearest to each one's time."""
+        at the step nearest to each one's time.
+
+        ``at``: times [s] at which the joints are also wanted (the exposure of the image taken at
+        ``t0 + dt``), (K,): the joints recorded at every physics step, interpolated linearly
+        between them (a step is about 1 ms); times before ``t0`` get the joints at ``t0``."""
         m, d, q_adr = self.model, self.data, self.qpos_adr
         h = dt / self.substeps
         q_start = d.qpos[q_adr].copy()
+        q_steps = None if at is None else np.empty((self.substeps + 1, self.n))  # (S + 1, n)
+        if q_steps is not None:
+            q_steps[0] = q_start
         in_force = [self.queue.active]
         switches = 0
         for k in range(self.substeps):
@@ -107,6 +117,8 @@ class MujocoPlant:
                 in_force.extend(got)
             d.ctrl[: self.n] = self.queue.active.u
             mujoco.mj_step(m, d)
+            if q_steps is not None:
+                q_steps[k + 1] = d.qpos[q_adr]
         lo, hi = self.limits.lower, self.limits.upper
         excess = 0.0
         for c in in_force:
@@ -119,4 +131,14 @@ class MujocoPlant:
             max(c.speed_frac for c in in_force),
             all(c.finite for c in in_force),
             switches,
+            None if at is None else _interpolate(q_steps, t0, h, np.asarray(at, dtype=float).reshape(-1)),
         )
+
+
+def _interpolate(q_steps: np.ndarray, t0: float, h: float, times: np.ndarray) -> np.ndarray:
+    """Joints at ``times`` (K,) [s] from ``q_steps`` (S + 1, n), the joints at ``t0 + k h``,
+    linearly between steps, held at the ends; (K, n)."""
+    x = np.clip((times - t0) / h, 0.0, len(q_steps) - 1.0)
+    i = np.minimum(np.floor(x).astype(int), len(q_steps) - 2)
+    a = (x - i)[:, None]
+    return (1.0 - a) * q_steps[i] + a * q_steps[i + 1]

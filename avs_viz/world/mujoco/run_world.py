@@ -19,7 +19,6 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ...errors import ConfigError
 from ...interface import JointLimits, Observation, TrackedFeatures
 from ..config import WorldConfig
 from ..plant import frame_dropped
@@ -38,7 +37,8 @@ class MujocoRunWorld:
     """MuJoCo's arm and cameras as the run loop sees them.
 
     Args:
-        config: the world's settings (exposure and lens distortion refused: not modelled).
+        config: the world's settings (the kinematic plant's servo lag and acceleration bound are
+            unused: the arm's own dynamics make them).
         seeds: the run's child seed sequences (``SeedSequence(seed).spawn(6)``).
         seed: the run's seed (textures, the sensor-noise bank, a new path's random curve).
         dt: the period of a tick [s].
@@ -146,10 +146,8 @@ class MujocoRunWorld:
 
     def apply(self, config: WorldConfig) -> None:
         """The live settings of ``config``, as the kinematic world takes them: a new path restarts
-        the target, a new line speed retimes it, the delay and the pixel noise are retuned.
-        Exposure and lens distortion are refused (``ConfigError``, nothing changed)."""
-        if config.exposure_s > 0.0 or config.distortion_k1 != 0.0:
-            raise ConfigError("the MuJoCo world models neither the exposure nor lens distortion: set both to 0")
+        the target, a new line speed retimes it, the delay and the pixel noise are retuned; the
+        exposure and the lens distortion act from the next image (a new ``k1``: new remap maps)."""
         w = self.truth
         old = w.config
         line = None

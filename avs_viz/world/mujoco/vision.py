@@ -8,6 +8,12 @@ MuJoCo's pixels. Geometric vision needs nothing new: the project's
 :class:`~avs_viz.world.sensors.GeometricVision` reads :meth:`MujocoWorld.project` as it is.
 MuJoCo renders whole frames (about the cost of the kinematic renderer's search windows), on
 the calling thread: a MuJoCo GL context belongs to one thread.
+
+Through the lens (``distortion_k1``) MuJoCo's pinhole images are remapped as the kinematic
+renderer's are (:class:`~avs_viz.world.mujoco.render.StereoRenderer`); over the exposure
+(``exposure_s``) :attr:`World.EXPOSURE_SUBFRAMES` renders at the arm's and the target's states of
+the exposure's sub-frame times (the joints recorded during the physics) are averaged: that
+many renders per image, at their cost.
 """
 
 from __future__ import annotations
@@ -46,7 +52,7 @@ class MujocoRenderVision:
         self.tracker_config = TrackerConfig() if tracker is None else tracker
         c = world.config
         self.renderer = StereoRenderer(
-            world.model, world.scene.camera_ids, c.width, c.height, c.image_noise_gray, seed=seed
+            world.model, world.scene.camera_ids, c.width, c.height, c.image_noise_gray, seed=seed, camera=world.camera
         )
         self.images = self.render()
         gl, gr = self.images
@@ -59,9 +65,16 @@ class MujocoRenderVision:
         self._calib[1].init(gr, np.vstack([self.right.uv[1:], p.calibration_right[p.calibration_visible]]))
 
     def render(self, rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """Both grey images at the current state, their noise drawn from ``rng`` (default the vision's own)."""
-        self.world.sync_scene()
-        return self.renderer.gray(self.world.data, self.rng if rng is None else rng)
+        """Both grey images at the current state (over the exposure, through the lens), their
+        noise drawn from ``rng`` (default the vision's own)."""
+        w = self.world
+        w.sync_scene()
+        c = w.config
+        states = w.data
+        if c.exposure_s > 0.0:  # the sub-frames: the arm from the physics, the target from its path
+            qs, targets = w.exposure_state(w.EXPOSURE_SUBFRAMES)
+            states = (w.subframe_data(q, p) for q, p in zip(qs, targets))  # one scratch state, in turn
+        return self.renderer.gray(states, self.rng if rng is None else rng, k1=c.distortion_k1)
 
     def calibration_points(self, rng: np.random.Generator | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Landmarks and calibration marks found in both images of a fresh frame, (K, 2) each

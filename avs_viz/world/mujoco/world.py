@@ -24,6 +24,7 @@ from ...errors import ConfigError
 from ...interface import JointLimits
 from ..camera import inv_T, world_to_cam
 from ..config import WorldConfig
+from ..plant import exposure_times
 from ..scenario import FIXED, Scenario
 from ..world import StepCheck, World
 from .drive import DriveConfig
@@ -37,8 +38,10 @@ class MujocoWorld(World):
 
     Args:
         config: the world's settings (as the kinematic world's; the plant's lag and
-            acceleration bound are not used: MuJoCo's dynamics make them; exposure and lens
-            distortion are not modelled and are refused).
+            acceleration bound are not used: MuJoCo's dynamics make them). The lens
+            distortion applies to the truth's projections here (:meth:`World._project`) and
+            to MuJoCo's images in render vision (remapped); the exposure's sub-frame joints
+            are recorded during :meth:`step`.
         rng: the layout's random generator (the kinematic world's, for the same scene).
         dt: the control period [s].
         latency_ticks: the controller's latency (the true delay when ``plant_delay_s`` is ``None``).
@@ -59,8 +62,6 @@ class MujocoWorld(World):
         principal: str = "project",
         scenario: Scenario = FIXED,
     ):
-        if config.exposure_s > 0.0 or config.distortion_k1 != 0.0:
-            raise ConfigError("the MuJoCo world models neither the exposure nor lens distortion: set both to 0")
         super().__init__(config, rng, dt=dt, latency_ticks=latency_ticks, scenario=scenario)
         del self.arm  # the layout's Pinocchio arm: never the truth here
         self.drive = DriveConfig() if drive is None else drive
@@ -68,6 +69,7 @@ class MujocoWorld(World):
         m = self.model = self.scene.model
         self.data = mujoco.MjData(m)
         self._kin = mujoco.MjData(m)  # scratch state for poses at other joint values
+        self._sub = mujoco.MjData(m)  # scratch state for the exposure's sub-frames (rendering)
         s = self.scene
         left, right = (camera_intrinsics(m, i, config.width, config.height) for i in s.camera_ids)
         if left != right:
@@ -176,6 +178,21 @@ class MujocoWorld(World):
         mujoco.mj_comPos(self.model, d)
         mujoco.mj_camlight(self.model, d)
 
+    def subframe_data(self, q: np.ndarray, target: np.ndarray) -> mujoco.MjData:
+        """A scratch MuJoCo state for one sub-frame of the exposure: the marks as now
+        (:meth:`sync_scene` first), the arm at joints ``q`` (n,) [rad] and the target at
+        ``target`` (3,) [m] (parked while it is occluded), its poses computed for the renderer.
+        The physics state (:attr:`data`) is left alone; the next call overwrites the result."""
+        m, d, s = self.model, self._sub, self.scene
+        d.qpos[:] = self.data.qpos
+        d.qpos[s.qpos_adr] = q
+        d.mocap_pos[:], d.mocap_quat[:] = self.data.mocap_pos, self.data.mocap_quat
+        if not self.hidden_masks()[0]:
+            d.mocap_pos[s.target_mocap] = target
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_camlight(m, d)
+        return d
+
     # ------------------------------------------------------------------ stepping
     def step(self, u: np.ndarray | None = None) -> None:
         """Advance one control period: MuJoCo's physics under the velocity loops.
@@ -187,10 +204,15 @@ class MujocoWorld(World):
         """
         if u is not None:
             self.plant.command(u, self.t - self.plant.delay_s)
-        st = self.plant.advance(self.t, self.dt)
+        e = self.config.exposure_s
+        times = None
+        if e > 0.0:  # the renderer's sub-frames and geometric vision's midpoint, as the kinematic world's
+            t1 = self.t + self.dt
+            times = np.concatenate([exposure_times(t1, e, self.EXPOSURE_SUBFRAMES), exposure_times(t1, e, 1)])
+        st = self.plant.advance(self.t, self.dt, at=times)
         self.last_plant_step = st
         self.last_step = StepCheck(st.finite, st.speed_frac, st.excess_rad)
-        self.exposure_q = None
+        self.exposure_q = None if times is None else (times, st.q_at)
         self._q = st.q
         self.t += self.dt
         if self.target_moving:  # the target's clock and the faulty landmark, as the kinematic world's
