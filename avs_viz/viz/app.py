@@ -25,6 +25,7 @@ import numpy as np
 import viser
 
 from ..config import RunConfig
+from ..world.config import ENGINES
 from .loop import IMAGE_HZ, ControlLoop  # noqa: F401  (IMAGE_HZ: read by bench/run.py)
 from .overlays import CameraImages
 from .panels import Panels, filled  # noqa: F401  (filled: tests)
@@ -131,6 +132,8 @@ class DemoApp(ControlLoop):
         self.scene: Scene | None = None
         self.panels: Panels | None = None
         self.images: CameraImages | None = None
+        self.gui_world = None  # the World dropdown
+        self._world_local = threading.local()  # .writing: the control thread shows the applied world
         self._image_pool: ThreadPoolExecutor | None = None
         self._image_job: Future | None = None
         self._image_ms = 0.0
@@ -138,8 +141,11 @@ class DemoApp(ControlLoop):
 
     @property
     def gui_handles(self) -> dict[str, Any]:
-        """The widgets by name: every live setting, ``run``, ``step``, ``reset``, ``compare``, ``rays``."""
-        return {} if self.panels is None else self.panels.handles
+        """The widgets by name: every live setting, ``run``, ``step``, ``reset``, ``compare``, ``rays``,
+        ``world``."""
+        if self.panels is None:
+            return {}
+        return {**self.panels.handles, **({} if self.gui_world is None else {"world": self.gui_world})}
 
     @property
     def url(self) -> str:
@@ -157,6 +163,7 @@ class DemoApp(ControlLoop):
         try:
             self.scene = Scene(self.server, w, self.trail.maxlen, self.light)
             self.panels = Panels(self.server, self.request, self.applied(), self.images.size)
+            self._add_world_choice()
             self._view_tick()
             self._draw_images(self.images.snapshot(self.sim, None))
         except BaseException:
@@ -165,6 +172,23 @@ class DemoApp(ControlLoop):
             raise
         self._image_pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="avs-viz-images")
         self._scene_worker = LatestWorker(self._draw_scene, name="avs-viz-scene", merge=SceneFrame.after)
+
+    def _add_world_choice(self) -> None:
+        """The World dropdown: kinematic or MuJoCo. Not a live setting: a pick rebuilds the
+        simulations in that world as Reset does (the same seed: the same scene)."""
+        with self.server.gui.add_folder("World"):
+            self.gui_world = self.server.gui.add_dropdown(
+                "World",
+                ENGINES,
+                initial_value=self.sim.run_config.world.engine,
+                hint="kinematic: the project's own world; mujoco: MuJoCo's dynamics, cameras and renderer "
+                "(rebuilds the run, as Reset does)",
+            )
+
+        @self.gui_world.on_update
+        def _(event) -> None:
+            if not getattr(self._world_local, "writing", False):
+                self.request("world", engine=event.target.value)
 
     def _view_close(self) -> None:
         if self._scene_worker is not None:
@@ -238,6 +262,12 @@ class DemoApp(ControlLoop):
     def _view_applied(self, applied: dict[str, Any], resync: set[str]) -> None:
         if self.panels is not None:
             self.panels.show(applied, resync)
+        if self.gui_world is not None and self.gui_world.value != applied["engine"]:
+            self._world_local.writing = True
+            try:
+                self.gui_world.value = applied["engine"]
+            finally:
+                self._world_local.writing = False
 
     def _view_poll(self, now: float) -> None:
         if self.panels is not None:

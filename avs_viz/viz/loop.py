@@ -205,15 +205,45 @@ class ControlLoop:
     # ------------------------------------------------------------------ life cycle
     def start(self, thread: bool = True) -> ControlLoop:
         """Build the simulation(s) (errors raise here), then the view; with ``thread``, start
-        the control thread (without, call :meth:`tick` yourself and :meth:`close` at the end)."""
+        the control thread (without, call :meth:`tick` yourself and :meth:`close` at the end).
+
+        With ``thread`` the building happens on the control thread itself, which then ticks:
+        the thread that builds a simulation is the one that ticks it (MuJoCo's renderer, a GL
+        context, belongs to the thread that made it). This call waits until it is built."""
+        if not thread:
+            self._setup()
+            return self
+        ready = threading.Event()
+        failed: list[BaseException] = []
+
+        def body() -> None:
+            try:
+                self._setup()
+            except BaseException as e:  # handed to the caller of start()
+                failed.append(e)
+                try:
+                    self._close_sims()  # what was built, released on the thread that built it
+                except Exception as e2:
+                    print(f"avs-viz: could not release the simulations: {e2}", file=sys.stderr)
+                return
+            finally:
+                ready.set()
+            self._loop()
+
+        self._thread = threading.Thread(target=body, name="avs-viz-control", daemon=True)
+        self._thread.start()
+        ready.wait()
+        if failed:
+            self._thread.join()
+            self._thread = None
+            raise failed[0]
+        return self
+
+    def _setup(self) -> None:
         self.sim, self.sim2 = self._build(self.initial_run, self._compare_initial)
         self._view_setup()
         self._publish()
         self._refresh(time.perf_counter(), force=True)
-        if thread:
-            self._thread = threading.Thread(target=self._loop, name="avs-viz-control", daemon=True)
-            self._thread.start()
-        return self
 
     def _loop(self) -> None:
         self.run()
@@ -253,6 +283,13 @@ class ControlLoop:
             self._pool.shutdown(wait=True)
             self._pool = None
         self._view_close()
+        self._close_sims()
+
+    def _close_sims(self) -> None:
+        """Release the simulations' worlds (threads, MuJoCo's GL contexts: on the thread that
+        ticked them, when the control thread ends)."""
+        for sim in (self.sim, self.sim2):
+            _release(sim)
 
     def __enter__(self) -> ControlLoop:
         return self.start()
@@ -301,7 +338,9 @@ class ControlLoop:
         ``request("set", speed_mm_s=600)`` (any of ``viz.widgets.WIDGETS``; a number may
         come as text), ``"run"`` (``on=True/False``, or toggle without it), ``"step"``,
         ``"reset"``, ``"compare"`` (``mode="off"`` or a mode name; ``on=True/False``),
-        ``"rays"`` (``on=...``), ``"resync"`` (``folder=...``: show the applied values again).
+        ``"rays"`` (``on=...``), ``"resync"`` (``folder=...``: show the applied values again),
+        ``"world"`` (``engine="kinematic"`` or ``"mujoco"``: the simulations rebuilt in that
+        world, as a reset does; not a live setting).
         """
         self._requests.put((action, params))
 
@@ -328,6 +367,8 @@ class ControlLoop:
             return self.sim.tick(), None
         if isinstance(self.sim2, RemoteSimulation):
             return self._tick_remote()
+        if "mujoco" in (self.sim.run_config.world.engine, self.sim2.run_config.world.engine):
+            return self.sim.tick(), self.sim2.tick()  # MuJoCo renders on the thread that built it: this one
         if self._pool is None:
             self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="avs-viz-compare")
         other = self._pool.submit(self.sim2.tick)  # side by side: OpenCV and numpy release the GIL
@@ -483,6 +524,15 @@ class ControlLoop:
             self._swap(*self._build(self.sim.run_config, compare))  # builds first: a failure changes nothing
             self._fault = None
             self._notice_set("Jacobian estimate re-initialised: exploring again")
+        elif action == "world":  # another world: rebuilt as a reset, the same seed (the same scene)
+            engine = params.get("engine")
+            if engine == self.sim.run_config.world.engine:
+                return
+            run = self.sim.run_config.with_(engine=engine)
+            compare = None if self.sim2 is None else self.sim2.run_config.controller.mode
+            self._swap(*self._build(run, compare))  # builds first: a failure changes nothing
+            self._fault = None
+            self._notice_set(f"world: {engine} (rebuilt, exploring again)")
         elif action == "compare":
             mode = self.sim.run_config.controller.mode
             want = compare_mode_of(mode, params["mode"] if "mode" in params else params.get("on", self.sim2 is None))
@@ -514,7 +564,7 @@ class ControlLoop:
         try:
             sims = [Simulation(run, camera_thread=threads)]
             if remote is not None:
-                sims.append(remote.wait_ready(arm=sims[0].world.truth.arm))
+                sims.append(remote.wait_ready(arm=sims[0].world.truth.drawing_arm))
             elif compare is not None:
                 sims.append(Simulation(run.with_(mode=compare), camera_thread=threads))
         except BaseException:
@@ -527,7 +577,9 @@ class ControlLoop:
     def _swap(self, sim: Simulation, sim2: Simulation | RemoteSimulation | None) -> None:
         restarted = sim is not self.sim
         if sim2 is not self.sim2:
-            _end(self.sim2)  # the compared simulation's process ends with it
+            _release(self.sim2)  # the compared simulation's process (or world) ends with it
+        if restarted:
+            _release(self.sim)  # its world's threads and GL context, on this (the control) thread
         self.sim, self.sim2 = sim, sim2
         self.last_rec2 = None
         self._j_fill[1] = math.nan
@@ -548,6 +600,7 @@ class ControlLoop:
         out: dict[str, Any] = {s.name: live_value(rc, s.name) for s in WIDGETS}
         out.update(
             vision=rc.world.vision,
+            engine=rc.world.engine,
             landmarks=rc.world.landmarks,
             running=self._running,
             compare=self.sim2 is not None,
@@ -636,6 +689,12 @@ class ControlLoop:
         if self._fault is not None:
             lines.append(f"⛔ **FAULT, loop paused**: `{self._fault}` (Start retries, Reset rebuilds)")
         return "  \n".join(lines)
+
+
+def _release(sim) -> None:
+    """End a compared simulation's process, or release a simulation's world (both idempotent)."""
+    if sim is not None:
+        sim.close()
 
 
 def _end(sim) -> None:

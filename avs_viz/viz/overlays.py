@@ -6,6 +6,11 @@ cheaper than full size. What is drawn as *tracked* (the target box, the landmark
 predicted VSTIF) comes from the measurements and the controller; the true VSTIF is labelled
 as truth. No viser here: :class:`CameraImages` returns RGB arrays.
 
+In the MuJoCo world (render vision) the images shown are MuJoCo's own, the ones the tracker
+saw (``sim.world.images()``: whole frames, copied between ticks on the control thread, which
+owns MuJoCo's GL context), shrunk to half size; with geometric vision MuJoCo renders nothing
+and the project's renderer draws the view at MuJoCo's camera poses.
+
 Drawing is split in two so that it can run off the control thread: :meth:`CameraImages.snapshot`
 copies, between ticks, what a frame needs (camera poses, markers, the overlays' points);
 :meth:`CameraImages.draw` renders and draws from that copy alone.
@@ -44,6 +49,7 @@ class Frame:
     x_prime_true: np.ndarray | None  # (4,) true VSTIF (truth)
     target_ok: bool
     box_half_px: float  # half side of the nominal target box, full-size [px]
+    images: tuple[np.ndarray, np.ndarray] | None = None  # the world's own images (MuJoCo's), full-size
 
 
 def _finite(uv) -> bool:
@@ -93,6 +99,7 @@ class CameraImages:
                 inl = np.asarray(st.inliers, dtype=bool)[:n]
                 left_out[: len(inl)] = ~inl
         wc = sim.run_config.world  # nominal target size on screen, from the configuration
+        images = sim.world.images() if wc.engine == "mujoco" else None  # copies, taken on this thread
         return Frame(
             T_world_cam=w.camera_poses(),
             markers=tuple(w.scene_markers(self._static[1])),
@@ -106,17 +113,29 @@ class CameraImages:
             x_prime_true=None if rec is None else np.array(rec.x_prime_true, dtype=float),
             target_ok=True if rec is None else bool(rec.target_ok),
             box_half_px=0.5 * wc.focal_px * wc.target_size / wc.target_distance,
+            images=images,
         )
 
     def draw(self, frame: Frame) -> tuple[np.ndarray, np.ndarray]:
-        """Render both views of ``frame`` and draw its overlays; two RGB images, (h, w, 3) uint8."""
+        """Render both views of ``frame`` (or take the world's own images) and draw its
+        overlays; two RGB images, (h, w, 3) uint8."""
+        if frame.images is not None:
+            return tuple(
+                self._overlay(self._shown(im), frame, side, source="MuJoCo") for side, im in enumerate(frame.images)
+            )
         return tuple(
             self._overlay(self._renderer.render(T, frame.markers, self._rng), frame, side)
             for side, T in enumerate(frame.T_world_cam)
         )
 
-    def _overlay(self, img: np.ndarray, f: Frame, side: int) -> np.ndarray:
-        """The overlays of camera ``side`` (0 left, 1 right) on its (BGR) render; returns RGB."""
+    def _shown(self, im: np.ndarray) -> np.ndarray:
+        """A full-size image of the world (grey or RGB) as a BGR image of the shown size."""
+        bgr = cv2.cvtColor(im, cv2.COLOR_GRAY2BGR) if im.ndim == 2 else cv2.cvtColor(im, cv2.COLOR_RGB2BGR)
+        return cv2.resize(bgr, self.size, interpolation=cv2.INTER_AREA)
+
+    def _overlay(self, img: np.ndarray, f: Frame, side: int, source: str = "") -> np.ndarray:
+        """The overlays of camera ``side`` (0 left, 1 right) on its (BGR) render; returns RGB.
+        ``source``: who made the image, written beside the camera's name."""
         k, i = self.k, 2 * side
         out = img.copy() if img.shape[1] == self.size[0] else cv2.resize(img, self.size, interpolation=cv2.INTER_AREA)
         aa = cv2.LINE_AA
@@ -146,5 +165,6 @@ class CameraImages:
             )
         if not f.target_ok:
             cv2.putText(out, "TARGET LOST", (8, out.shape[0] - 10), cv2.FONT_HERSHEY_SIMPLEX, 0.6, _LOST, 2, aa)
-        cv2.putText(out, ("left", "right")[side], (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, _WHITE, 1, aa)
+        name = ("left", "right")[side] + (f" ({source})" if source else "")
+        cv2.putText(out, name, (6, 16), cv2.FONT_HERSHEY_SIMPLEX, 0.45, _WHITE, 1, aa)
         return cv2.cvtColor(out, cv2.COLOR_BGR2RGB)

@@ -224,8 +224,10 @@ class Scene:
     Args:
         server: the viser server.
         truth: the main simulation's world truth (``sim.world.truth``, a
-            :class:`~avs_viz.world.world.World`: the arm model and its mounting, the static
-            markers, the camera model; the demo draws a world that has one).
+            :class:`~avs_viz.world.world.World` or MuJoCo's
+            :class:`~avs_viz.world.mujoco.world.MujocoWorld`: the arm model to draw with
+            (``drawing_arm``) and its mounting, the static markers, the camera poses; the demo
+            draws a world that has one).
         trail_len: points kept in the target's trail.
         light: light scene for software WebGL (collision meshes, no shadows).
     """
@@ -248,16 +250,19 @@ class Scene:
         s.initial_camera.look_at = (0.95, 0.0, 0.6)
         # the scene's own forward kinematics: pinocchio's Data is not shared with the world, so
         # the scene may be drawn on another thread while the simulation ticks
-        self._fk_arm = copy.copy(w.arm)
-        self._fk_arm.data = w.arm.model.createData()
-        self.arm = ArmNodes(s, "/arm", w.arm, collision=light, shadows=shadows)
-        self.ghost = ArmNodes(s, "/ghost", w.arm, collision=light, color=GHOST_RGB, opacity=0.35, shadows=False)
+        # (the truth's ``drawing_arm``: the kinematic world's own arm, or in MuJoCo a Pinocchio arm
+        # kept for drawing, whose links agree with MuJoCo's bodies to ~1e-15 m)
+        arm = w.drawing_arm
+        self._fk_arm = copy.copy(arm)
+        self._fk_arm.data = arm.model.createData()
+        self.arm = ArmNodes(s, "/arm", arm, collision=light, shadows=shadows)
+        self.ghost = ArmNodes(s, "/ghost", arm, collision=light, color=GHOST_RGB, opacity=0.35, shadows=False)
         self.ghost.visible = False
         # the cameras are rigid on the flange: their frustums hang below the flange joint's
         # frame at the fixed T_joint_cam, so they move with the arm at no cost per tick
         cam = w.camera
-        jname = self.arm.joint_frame_of(w.arm, w.arm.spec.flange)
-        T_world_joint = w.arm.frame_poses(w.q, [jname])[0]
+        jname = self.arm.joint_frame_of(arm, arm.spec.flange)
+        T_world_joint = self._fk_arm.frame_poses(w.q, [jname])[0]
         blank = np.zeros((cam.height // 4, cam.width // 4, 3), np.uint8)
         self.frustums = []
         for side, T_world_cam, color in zip(("left", "right"), w.camera_poses(), ((40, 90, 220), (220, 120, 30))):

@@ -514,6 +514,11 @@ class World:
             return self._target_marker
         return self._target_marker.moved_to(p)
 
+    @property
+    def drawing_arm(self) -> Arm:
+        """The arm model the demo draws the links with (at :attr:`q`): here the world's own."""
+        return self.arm
+
     def camera_poses(self) -> tuple[np.ndarray, np.ndarray]:
         T_l, T_r = self._pose()[1]
         return T_l.copy(), T_r.copy()

@@ -12,7 +12,8 @@ occlusions and faulty landmark (the same seed: the same scene). Everything the a
 cameras do is MuJoCo's: the joints move under MuJoCo's dynamics through the velocity loops
 (:mod:`avs_viz.world.mujoco.plant`), poses come from MuJoCo's kinematics (``xpos``,
 ``cam_xpos``), projections from MuJoCo's camera model, the image Jacobian from ``mj_jac``.
-The Pinocchio arm the base class built is dropped, so nothing here can read it.
+The Pinocchio arm the base class built is moved out of the way (``drawing_arm``: the demo draws
+the links with it at MuJoCo's joints), so no truth here reads it.
 """
 
 from __future__ import annotations
@@ -63,7 +64,8 @@ class MujocoWorld(World):
         scenario: Scenario = FIXED,
     ):
         super().__init__(config, rng, dt=dt, latency_ticks=latency_ticks, scenario=scenario)
-        del self.arm  # the layout's Pinocchio arm: never the truth here
+        # the layout's Pinocchio arm: never the truth here, kept for the demo's drawing only
+        self._drawing_arm = self.__dict__.pop("arm")
         self.drive = DriveConfig() if drive is None else drive
         self.scene: Scene = build_scene(self, self.drive, texture_seed, principal)
         m = self.model = self.scene.model
@@ -112,6 +114,14 @@ class MujocoWorld(World):
         if lim is None:  # within the base class's constructor: for its plant, replaced at once
             return super().joint_limits()
         return JointLimits(lim.lower.copy(), lim.upper.copy(), lim.velocity.copy())
+
+    @property
+    def drawing_arm(self):
+        """The Pinocchio arm the demo draws the links with, at MuJoCo's joints :attr:`q` (drawing
+        only: no pose, projection or Jacobian here reads it). Its link poses equal MuJoCo's
+        bodies' (``xpos``, ``xquat``) to about 1e-15 m (``tests/test_mujoco_world.py``), and the
+        scene's forward kinematics may then run on the scene's own thread from a copy of ``q``."""
+        return self._drawing_arm
 
     @property
     def physics_dt(self) -> float:
