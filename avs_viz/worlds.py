@@ -46,14 +46,11 @@ def make_world(run: RunConfig, seeds: Sequence[np.random.SeedSequence], camera_t
 
 
 def mujoco_version() -> str | None:
-    """MuJoCo's version, or None when it is not installed."""
-    from .world import mujoco as _offscreen  # noqa: F401  (MUJOCO_GL before MuJoCo's first import)
+    """MuJoCo's version, or None when it is not installed (asked of the MuJoCo package, which
+    picks the offscreen GL backend before MuJoCo's first import)."""
+    from .world.mujoco import installed_version
 
-    try:
-        import mujoco
-    except ImportError:
-        return None
-    return mujoco.__version__
+    return installed_version()
 
 
 def _mujoco_world(run: RunConfig, seeds) -> World:

@@ -8,7 +8,10 @@ Times, as medians with the 10th-90th percentile spread, on the real objects of t
 scene: building the world (URDF to compiled model), one physics step, one control period of
 physics (33 steps), MuJoCo's render of one 640x480 frame, a grey stereo pair with its sensor
 noise, render vision's ``measure()`` (the pair and both cameras' tracking), the projection and
-the true image Jacobian. The load average is printed before and after (the machine may be shared).
+the true image Jacobian; then a tick (command, physics, ``measure()``) without and with the
+paper preset's lens (``k1 = -0.05``: a wider pinhole render and a remap) and exposure (1/60 s:
+four sub-frame renders per image), alone and together. The load average is printed before and
+after (the machine may be shared).
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ import argparse
 import os
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -80,6 +84,20 @@ def main(argv=None) -> int:
 
     show("tick: command, step, measure", timed(tick, n))
     vision.close()
+    for name, changes in (
+        ("lens k1 = -0.05", dict(distortion_k1=-0.05)),
+        ("exposure 1/60 s", dict(exposure_s=1.0 / 60.0)),
+        ("lens and exposure (paper)", dict(distortion_k1=-0.05, exposure_s=1.0 / 60.0)),
+    ):
+        wc = MujocoWorld(replace(cfg, **changes), np.random.default_rng(0))
+        vc = MujocoRenderVision(wc, 0.0, np.random.default_rng(1))
+        wc.target_moving = True
+        rc = vc.renderer
+        show(f"grey pair, {name}", timed(lambda vc=vc: vc.render(), n))
+        show(f"tick, {name}", timed(lambda wc=wc, vc=vc: (wc.plant.command(u, wc.t), wc.step(), vc.measure()), n))
+        if rc._lens is not None:
+            print(f"  lens margin {rc._lens[3]} px a side")
+        vc.close()
     print(f"load {os.getloadavg()}")
     return 0
 

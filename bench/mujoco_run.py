@@ -4,11 +4,10 @@
     python bench/mujoco_run.py                       # conventional AVS, render vision, line, 10 s
     python bench/mujoco_run.py --set vision=geometric --set speed_mm_s=600 --duration 20
 
-The run loop is the project's :class:`~avs_viz.sim.Simulation`, unchanged: it is built as
-usual, then its world and vision are swapped for the MuJoCo ones of the same seed
-(:func:`mujoco_simulation`), which is all the MuJoCo world needs to run today without a
-change to ``sim.py``. Prints each world's mean / max tracking error [px], lost ticks and the
-ticks' wall time.
+The run loop is the project's :class:`~avs_viz.sim.Simulation`, unchanged: the MuJoCo world
+of the same seed is one setting away (``world.engine = "mujoco"``, :func:`mujoco_simulation`;
+``--plant paper`` applies the preset's delay, exposure, lens and reversals there too). Prints
+each world's mean / max tracking error [px], lost ticks and the ticks' wall time.
 """
 
 from __future__ import annotations
@@ -24,35 +23,22 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import avs_viz.world.mujoco  # noqa: E402, F401  (the GL backend before MuJoCo is imported)
 from avs_viz.config import RunConfig, parse_setting  # noqa: E402
-from avs_viz.sim import Simulation  # noqa: E402
-from avs_viz.world.mujoco.vision import MujocoRenderVision  # noqa: E402
-from avs_viz.world.mujoco.world import MujocoWorld  # noqa: E402
-from avs_viz.world.sensors import GeometricVision  # noqa: E402
+from avs_viz.sim import Simulation, _resolved_delay  # noqa: E402
+from avs_viz.world.mujoco.run_world import MujocoRunWorld  # noqa: E402
 
 
 def mujoco_simulation(run: RunConfig, **world_kw) -> Simulation:
-    """The project's Simulation of ``run`` with the MuJoCo world and vision of the same seed in
-    place of the kinematic ones (the streams the Simulation spawns, in its order)."""
-    sim = Simulation(run, camera_thread=False)
-    rc = sim.run_config  # the true delay resolved
-    seeds = np.random.SeedSequence(rc.seed).spawn(5)
-    world = MujocoWorld(
-        rc.world,
-        np.random.default_rng(seeds[0]),
-        dt=rc.controller.dt,
-        latency_ticks=rc.controller.latency_ticks,
-        texture_seed=rc.seed,
-        **world_kw,
-    )
-    noise = rc.world.pixel_noise
-    if rc.world.vision == "render":
-        vision = MujocoRenderVision(world, noise, np.random.default_rng(seeds[1]), seed=rc.seed)
-    else:
-        vision = GeometricVision(world, noise, np.random.default_rng(seeds[1]))
-    sim.world, sim.vision = world, vision
-    sim.calibration_views = [vision.calibration_points()]
-    sim._prev_target = world.target_position()
-    return sim
+    """The project's Simulation of ``run`` in the MuJoCo world of the same seed
+    (``world.engine = "mujoco"``); ``world_kw`` (``drive``, ``principal``) are given to
+    :class:`~avs_viz.world.mujoco.run_world.MujocoRunWorld`, built here as the world factory builds it."""
+    run = run.with_(engine="mujoco")
+    if not world_kw:
+        return Simulation(run, camera_thread=False)
+    rc = _resolved_delay(run)
+    seeds = np.random.SeedSequence(rc.seed).spawn(6)
+    c = rc.controller
+    world = MujocoRunWorld(rc.world, seeds, seed=rc.seed, dt=c.dt, latency_ticks=c.latency_ticks, **world_kw)
+    return Simulation(run, camera_thread=False, world=world)
 
 
 def main(argv=None) -> int:

@@ -234,8 +234,10 @@ class WorldConfig:
     engine: str = setting(
         "kinematic",
         help="the world the run happens in: kinematic (avs-viz's own: Pinocchio kinematics under the plant "
-        'model, its renderer) or mujoco (MuJoCo\'s dynamics, cameras and renderer; pip install -e ".[mujoco]"); '
-        "in mujoco the servo lag and the acceleration bound are the arm's own dynamics",
+        'model, its renderer) or mujoco (MuJoCo\'s dynamics, cameras and renderer; pip install -e ".[mujoco]"). '
+        "In mujoco the true delay, frame drops, pixel and image noise, target paths, speeds and reversals, "
+        "lens distortion (MuJoCo's images remapped) and exposure (sub-frame renders) apply; the servo lag "
+        "and the acceleration bound are the arm's own dynamics there (world.mujoco_tau_s, world.mujoco_armature)",
         choices=ENGINES,
         alias="world",
         unset=True,

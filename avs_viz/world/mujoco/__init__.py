@@ -16,3 +16,12 @@ and :class:`~avs_viz.world.mujoco.vision.MujocoRenderVision`.
 from .gl import use_offscreen_gl
 
 use_offscreen_gl()
+
+
+def installed_version() -> str | None:
+    """MuJoCo's version, or None when it is not installed (imports MuJoCo when it is)."""
+    try:
+        import mujoco
+    except ImportError:
+        return None
+    return mujoco.__version__
