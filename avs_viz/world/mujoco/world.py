@@ -172,6 +172,7 @@ class MujocoWorld(World):
         mujoco.mj_forward(self.model, d)
         self._q = d.qpos[s.qpos_adr].copy()
         self._pose_cache = None
+        self.exposure_q = None  # placed, not moved: the exposure sees it standing here
 
     def sync_scene(self) -> None:
         """Move the mocap marks to where the world has them now (the target on its path, the
