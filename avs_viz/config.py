@@ -7,6 +7,7 @@ field of its owner (:func:`avs_viz.settings.setting`), and has one dotted path:
 
 - ``run.<field>``: ``run.duration``, ``run.seed``, ``run.settle_s``;
 - ``controller.<field>``: ``controller.gain``, ``controller.null_gain``, ...;
+- ``tracker.<field>``: the vision front end's template tracker (``tracker.near_radius``, ...);
 - ``world.<field>``: ``world.speed_mm_s``, ``world.landmarks``, ... and the plant of real
   hardware, flat: ``world.plant`` (the preset: ``ideal``, ``paper``) and its settings
   ``world.servo_tau_s``, ``world.plant_delay_s``, ...;
@@ -17,7 +18,7 @@ A setting may also be named by its *alias*, the command line's flag (``speed`` f
 its bare field name where that is unique (``null_gain``). :data:`SCHEMA` lists them all
 (``python app.py --settings`` prints it). The precedence, lowest first:
 
-    defaults < scene < plant preset < study (or Python) settings < command-line flags
+    defaults < scene < presets (plant, controller) < study (or Python) settings < command-line flags
 
 (within one layer the preset first, then the layer's own values, so ``plant = "paper"`` with
 ``servo_lag = 20`` is the paper plant with a 20 ms lag). :func:`resolve` builds a validated
@@ -34,9 +35,10 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field, fields, is_dataclass, replace
 
 from .assets import read_scene
-from .controller.config import ESTIMATORS, MIN_LANDMARKS, MODELS, MODES, ControllerConfig
+from .controller.config import CONTROLLER_PRESETS, ESTIMATORS, MIN_LANDMARKS, MODELS, MODES, ControllerConfig
 from .errors import ConfigError
 from .settings import Setting, check_fields, check_value, kind_of, parse_occlusion, parse_setting, parse_text, setting
+from .tracker import TrackerConfig
 from .world.config import (
     ARMS,
     PATHS,
@@ -93,6 +95,7 @@ class RunConfig:
 
     world: WorldConfig = field(default_factory=WorldConfig)
     controller: ControllerConfig = field(default_factory=ControllerConfig)
+    tracker: TrackerConfig = field(default_factory=TrackerConfig)
     duration: float = setting(
         20.0,
         help="tracking time after the exploration",
@@ -128,16 +131,15 @@ class RunConfig:
     def with_(self, **changes) -> RunConfig:
         """A copy with settings changed by field name (``speed_mm_s``, ``gain``) or, in a
         mapping passed as ``**{"controller.gain": 4}``, by path; validated together."""
-        kw: dict[str, dict] = {"run": {}, "world": {}, "controller": {}}
+        kw: dict[str, dict] = {"run": {}, "world": {}, "controller": {}, "tracker": {}}
         for name, value in changes.items():
-            if name in ("world", "controller"):
+            if name in _NESTED:
                 kw["run"][name] = value
                 continue
             e = entry(name, aliases=False)
             kw[e.owner][e.name] = value
-        world = replace(self.world, **kw["world"]) if kw["world"] else self.world
-        ctrl = replace(self.controller, **kw["controller"]) if kw["controller"] else self.controller
-        return replace(self, world=world, controller=ctrl, **kw["run"])
+        nested = {k: replace(getattr(self, k), **kw[k]) if kw[k] else getattr(self, k) for k in _NESTED}
+        return replace(self, **nested, **kw["run"])
 
 
 # ---------------------------------------------------------------------------- the schema
@@ -170,8 +172,12 @@ class Entry:
         return value
 
 
+#: the run's nested configurations, each an owner of settings
+_NESTED = ("world", "controller", "tracker")
+
+
 def _owners() -> tuple[tuple[str, type], ...]:
-    return (("run", RunConfig), ("world", WorldConfig), ("controller", ControllerConfig))
+    return (("run", RunConfig), ("world", WorldConfig), ("controller", ControllerConfig), ("tracker", TrackerConfig))
 
 
 def _build_schema() -> dict[str, Entry]:
@@ -195,6 +201,17 @@ ALIASES: dict[str, Entry] = {e.alias: e for e in SCHEMA.values() if e.alias}
 _BY_NAME: dict[str, list[Entry]] = {}
 for _e in SCHEMA.values():
     _BY_NAME.setdefault(_e.name, []).append(_e)
+
+
+def _controller_preset(name: str) -> dict:
+    return {"controller.preset": name, **{f"controller.{k}": v for k, v in CONTROLLER_PRESETS[name].items()}}
+
+
+#: the settings that name a preset of others, and the paths and values each preset sets
+PRESETS = {
+    "world.plant": lambda name: {f"world.{k}": v for k, v in plant_preset(name).items()},
+    "controller.preset": _controller_preset,
+}
 #: settings that are the MuJoCo arm's own dynamics there: given explicitly with ``world.engine = "mujoco"``
 #: they are refused (a plant preset's values are left unused)
 MUJOCO_OWN = ("world.servo_tau_s", "world.accel_limit")
@@ -264,9 +281,9 @@ def _tuples(v):
 
 
 def _layer(settings: Mapping, where: str = "") -> tuple[dict, str | None]:
-    """``({path: value}, plant preset or None)`` of one layer of settings."""
+    """``({path: value}, [paths of the presets it names])`` of one layer of settings."""
     out: dict = {}
-    preset = None
+    presets = []
     prefix = f"{where}: " if where else ""
     for name, value in settings.items():
         if name == SCENE:
@@ -277,9 +294,9 @@ def _layer(settings: Mapping, where: str = "") -> tuple[dict, str | None]:
             raise ConfigError(f"{prefix}{err}") from None
         for k, v in vals.items():
             out[f"{e.owner}.{k}"] = v
-        if e.path == "world.plant":
-            preset = vals["plant"]
-    return out, preset
+        if e.path in PRESETS:
+            presets.append(e.path)
+    return out, presets
 
 
 def scene_settings(name_or_path) -> dict:
@@ -313,9 +330,9 @@ def resolve(*layers: Mapping, base: RunConfig | None = None) -> RunConfig:
     stack += [(layer, "") for layer in layers]
     explicit = set()  # paths given by a layer itself, not by a preset
     for settings, where in stack:
-        vals, preset = _layer(settings, where)
-        if preset is not None:
-            values.update({f"world.{k}": v for k, v in plant_preset(preset).items()})
+        vals, presets = _layer(settings, where)
+        for path in presets:  # a preset's values come before the layer's own
+            values.update(PRESETS[path](vals[path]))
         values.update(vals)
         explicit |= set(vals)
     if values.get("world.engine", base.world.engine if base else "kinematic") == "mujoco":
@@ -326,13 +343,12 @@ def resolve(*layers: Mapping, base: RunConfig | None = None) -> RunConfig:
                 "are the servo's lag and acceleration (their gains: world.mujoco_tau_s, world.mujoco_armature)"
             )
     base = base or RunConfig()
-    kw: dict[str, dict] = {"run": {}, "world": {}, "controller": {}}
+    kw: dict[str, dict] = {"run": {}, "world": {}, "controller": {}, "tracker": {}}
     for path, v in values.items():
         owner, _, name = path.partition(".")
         kw[owner][name] = v
-    world = replace(base.world, **kw["world"])
-    ctrl = replace(base.controller, **kw["controller"])
-    return replace(base, world=world, controller=ctrl, **kw["run"])
+    nested = {k: replace(getattr(base, k), **kw[k]) for k in _NESTED}
+    return replace(base, **nested, **kw["run"])
 
 
 def resolve_texts(assignments: Iterable[str], base: RunConfig | None = None) -> RunConfig:
@@ -375,8 +391,9 @@ def canonical(settings: Mapping) -> dict:
     """The canonical form of settings, whose hash keys a study's row: each setting under its
     alias where it has a plain one (in the alias's unit; given in another unit, only where the
     value converts exactly), else its path; the ones equal to
-    their default left out, but those whose flag has no default of its own (``unset``: the
-    scene or preset decides) kept whenever given; the seed always; sorted by name.
+    their default left out (unless it overrides a scene or a preset given with it), but those
+    whose flag has no default of its own (``unset``: the scene or preset decides) kept
+    whenever given; the seed always; sorted by name.
 
     The same run spelled by alias, path or field name has one canonical form."""
     given: dict[str, tuple[str, object]] = {}
@@ -404,13 +421,23 @@ def canonical(settings: Mapping) -> dict:
             cname, cv = e.alias, _alias_given(value, e) if by_alias else e.alias_value(fv)
         else:
             cname, cv = e.path, fv
-        if not s.unset and e.path != "run.seed" and fv == e.default:
+        if not s.unset and e.path != "run.seed" and fv == e.default and not _overrides(settings, name, e, fv):
             given.pop(e.path, None)
             continue
         given[e.path] = (cname, cv)
     out = {cname: _plain_value(cv) for cname, cv in given.values()}
     out.setdefault("seed", 0)
     return dict(sorted(out.items()))
+
+
+def _overrides(settings: Mapping, name: str, e: Entry, fv) -> bool:
+    """Does the setting ``name`` (equal to its default) override a scene or a preset among
+    ``settings`` that would set it otherwise (``controller = "published"`` with ``guard = true``)?"""
+    layered = SCENE in settings or any(entry(k).path in PRESETS for k in settings if k != SCENE)
+    if not layered:
+        return False
+    without = resolve({k: v for k, v in settings.items() if k != name})
+    return _get(without, e) != fv
 
 
 def _exact_in_alias_unit(fv, e: Entry) -> bool:
@@ -440,7 +467,7 @@ def settings_of(run: RunConfig) -> dict:
 
 
 def _get(run: RunConfig, e: Entry):
-    obj = run if e.owner == "run" else getattr(run, e.owner)
+    obj = run if e.owner == "run" else getattr(run, e.owner)  # a nested configuration
     return getattr(obj, e.name)
 
 
@@ -491,7 +518,7 @@ def format_schema() -> str:
     lines += [
         "",
         "Name a setting by its path, its alias (the flag's unit: --servo-lag in ms) or its unique field name.",
-        "Precedence: defaults < scene < plant preset < study settings < command-line flags (--set PATH=VALUE).",
+        "Precedence: defaults < scene < presets (plant, controller) < study settings < flags (--set PATH=VALUE).",
     ]
     return "\n".join(lines)
 
@@ -500,7 +527,7 @@ def _check_schema() -> None:
     """Every owner field but the nested configurations is a declared setting (at import)."""
     for owner, cls in _owners():
         for f in fields(cls):
-            if f.metadata.get("setting") is None and not (is_dataclass(f.type) or f.name in ("world", "controller")):
+            if f.metadata.get("setting") is None and not (is_dataclass(f.type) or f.name in _NESTED):
                 raise RuntimeError(f"{owner}.{f.name} has no setting() declaration")
 
 

@@ -7,6 +7,7 @@ branch here, chosen by a setting, and neither the run loop nor the controller ch
 
 from __future__ import annotations
 
+import importlib.metadata
 import os
 from collections.abc import Sequence
 
@@ -41,16 +42,23 @@ def make_world(run: RunConfig, seeds: Sequence[np.random.SeedSequence], camera_t
     if run.world.engine == "mujoco":
         return _mujoco_world(run, seeds)
     return KinematicWorld(
-        run.world, seeds, seed=run.seed, dt=c.dt, latency_ticks=c.latency_ticks, camera_thread=bool(camera_thread)
+        run.world,
+        seeds,
+        seed=run.seed,
+        dt=c.dt,
+        latency_ticks=c.latency_ticks,
+        camera_thread=bool(camera_thread),
+        tracker=run.tracker,
     )
 
 
 def mujoco_version() -> str | None:
-    """MuJoCo's version, or None when it is not installed (asked of the MuJoCo package, which
-    picks the offscreen GL backend before MuJoCo's first import)."""
-    from .world.mujoco import installed_version
-
-    return installed_version()
+    """MuJoCo's version, or None when it is not installed (asked of the installed package's
+    metadata: MuJoCo itself is imported only when a world is built in it)."""
+    try:
+        return importlib.metadata.version("mujoco")
+    except importlib.metadata.PackageNotFoundError:
+        return None
 
 
 def _mujoco_world(run: RunConfig, seeds) -> World:
@@ -63,4 +71,6 @@ def _mujoco_world(run: RunConfig, seeds) -> World:
 
     w, c = run.world, run.controller
     drive = DriveConfig(tau_s=w.mujoco_tau_s, armature=w.mujoco_armature)
-    return MujocoRunWorld(w, seeds, seed=run.seed, dt=c.dt, latency_ticks=c.latency_ticks, drive=drive)
+    return MujocoRunWorld(
+        w, seeds, seed=run.seed, dt=c.dt, latency_ticks=c.latency_ticks, drive=drive, tracker=run.tracker
+    )

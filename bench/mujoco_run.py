@@ -4,10 +4,10 @@
     python bench/mujoco_run.py                       # conventional AVS, render vision, line, 10 s
     python bench/mujoco_run.py --set vision=geometric --set speed_mm_s=600 --duration 20
 
-The run loop is the project's :class:`~avs_viz.sim.Simulation`, unchanged: the MuJoCo world
-of the same seed is one setting away (``world.engine = "mujoco"``, :func:`mujoco_simulation`;
-``--plant paper`` applies the preset's delay, exposure, lens and reversals there too). Prints
-each world's mean / max tracking error [px], lost ticks and the ticks' wall time.
+The run loop is the project's :class:`~avs_viz.sim.Simulation`, unchanged: the MuJoCo run is
+the same configuration with ``world.engine = "mujoco"`` (:func:`mujoco_simulation`).
+Prints each world's mean / max tracking error [px], lost ticks and the
+ticks' wall time.
 """
 
 from __future__ import annotations
@@ -23,22 +23,21 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import avs_viz.world.mujoco  # noqa: E402, F401  (the GL backend before MuJoCo is imported)
 from avs_viz.config import RunConfig, parse_setting  # noqa: E402
-from avs_viz.sim import Simulation, _resolved_delay  # noqa: E402
+from avs_viz.sim import Simulation  # noqa: E402
 from avs_viz.world.mujoco.run_world import MujocoRunWorld  # noqa: E402
 
 
 def mujoco_simulation(run: RunConfig, **world_kw) -> Simulation:
-    """The project's Simulation of ``run`` in the MuJoCo world of the same seed
-    (``world.engine = "mujoco"``); ``world_kw`` (``drive``, ``principal``) are given to
-    :class:`~avs_viz.world.mujoco.run_world.MujocoRunWorld`, built here as the world factory builds it."""
-    run = run.with_(engine="mujoco")
+    """The project's Simulation of ``run`` in the MuJoCo world (``world.engine``), the same
+    seed's scene; ``world_kw``: :class:`MujocoRunWorld`'s (``drive``, ``principal``)."""
+    rc = run.with_(engine="mujoco")
     if not world_kw:
-        return Simulation(run, camera_thread=False)
-    rc = _resolved_delay(run)
+        return Simulation(rc, camera_thread=False)
     seeds = np.random.SeedSequence(rc.seed).spawn(6)
-    c = rc.controller
-    world = MujocoRunWorld(rc.world, seeds, seed=rc.seed, dt=c.dt, latency_ticks=c.latency_ticks, **world_kw)
-    return Simulation(run, camera_thread=False, world=world)
+    resolved = Simulation(rc, camera_thread=False).run_config  # the true delay resolved
+    c = resolved.controller
+    world = MujocoRunWorld(resolved.world, seeds, seed=rc.seed, dt=c.dt, latency_ticks=c.latency_ticks, **world_kw)
+    return Simulation(rc, camera_thread=False, world=world)
 
 
 def main(argv=None) -> int:

@@ -13,6 +13,7 @@ from avs_viz import experiments as ex
 from avs_viz.config import SCHEMA, RunConfig, canonical, config_dict, entry, resolve, settings_of
 from avs_viz.controller.config import ControllerConfig
 from avs_viz.errors import ConfigError
+from avs_viz.tracker import TrackerConfig
 from avs_viz.world.config import WorldConfig
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -26,9 +27,10 @@ def _app(*args, timeout=120):
 
 def test_every_field_of_every_owner_is_one_setting_of_the_schema():
     paths = set(SCHEMA)
-    for owner, cls in (("run", RunConfig), ("world", WorldConfig), ("controller", ControllerConfig)):
+    owners = (("run", RunConfig), ("world", WorldConfig), ("controller", ControllerConfig), ("tracker", TrackerConfig))
+    for owner, cls in owners:
         for f in fields(cls):
-            if f.name in ("world", "controller"):
+            if f.name in ("world", "controller", "tracker"):
                 continue
             assert f"{owner}.{f.name}" in paths
             e = SCHEMA[f"{owner}.{f.name}"]
@@ -128,7 +130,7 @@ def test_settings_lists_every_path_with_its_unit_range_default_and_alias():
             assert e.setting.unit in line
     row = next(ln for ln in lines if ln.startswith("world.servo_tau_s "))
     assert "--servo-lag [ms]" in row and "[0, 1]" in row
-    assert "defaults < scene < plant preset" in p.stdout
+    assert "defaults < scene < presets (plant, controller)" in p.stdout
 
 
 def test_the_papers_scene_runs_with_its_own_model():
@@ -195,3 +197,34 @@ def test_the_avs_viz_command_is_declared():
     from avs_viz.cli import main
 
     assert main(["settings"]) == 0
+
+
+def test_the_published_controller_is_a_preset_of_the_switches():
+    from avs_viz.controller.config import CONTROLLER_PRESETS
+
+    run = resolve({"controller": "published"})
+    c = run.controller
+    assert c.preset == "published"
+    for name, value in CONTROLLER_PRESETS["published"].items():
+        assert getattr(c, name) == value, name
+    assert (c.guard, c.drive_id, c.ff_filter, c.null_gain, c.damping) == (False, False, False, 0.0, 0.0)
+    # a setting given with the preset overrides it; ours is every default
+    assert resolve({"controller": "published", "null_gain": 1.0}).controller.null_gain == 1.0
+    assert resolve({"controller": "ours"}).controller == RunConfig().controller.__class__(preset="ours")
+    assert canonical({"controller": "published"}) == {"controller": "published", "seed": 0}
+
+
+def test_a_default_that_overrides_a_scene_or_a_preset_is_part_of_the_key():
+    """Two different runs never share a row: a value equal to its default is left out of the
+    canonical settings, unless a scene or a preset given with it would set it otherwise."""
+    assert canonical({"controller": "published", "guard": True}) != canonical({"controller": "published"})
+    assert resolve({"controller": "published", "guard": True}).controller.guard is True
+    assert canonical({"scene": "paper", "model": "projective", "landmarks": 5}) == {
+        "landmarks": 5,
+        "model": "projective",
+        "scene": "paper",
+        "seed": 0,
+    }
+    assert canonical({"mode": "extended"}) == {"seed": 0}  # a default over nothing is no setting
+    study = ex.load_study(ROOT / "assets" / "studies" / "published-ablation.toml")
+    assert len(study.unique_runs()) == len(study.runs)  # every variant is a run of its own
