@@ -126,6 +126,12 @@ class RunResult:
     uncalibrated_ticks: int = 0
     #: every resolved setting of the run under its path (``avs_viz.config.config_dict``)
     config: dict = field(default_factory=dict)
+    # the start-up (docs/calibration.md): a run that got to its summary started (a run that
+    # raised, e.g. a refused calibration, is a study row with ``started`` false and no other
+    # metric); the posture offset is the largest joint's distance from the start posture at
+    # the end of the run [rad], from the world's joints (an evaluation figure, as the error is)
+    started: bool = True
+    posture_offset_rad: float = float("nan")
 
     def to_json(self) -> dict:
         """The documented keys, as strict JSON values: ``None`` (``null``) where a number does
@@ -539,6 +545,8 @@ class Simulation:
             calibration_views=self._calibration_views_used,
             uncalibrated_ticks=self.uncalibrated_ticks,
             config=config_dict(rc),
+            started=True,
+            posture_offset_rad=float(np.max(np.abs(self.world.q - self.world.q0))),
         )
 
 

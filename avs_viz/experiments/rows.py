@@ -26,6 +26,9 @@ from .studyfile import run_key
 from .trace import record_trace
 
 RUNS_FILE = "runs.jsonl"
+#: the metrics a row that raised has beside its ``error`` (every other metric is null): it did
+#: not start (``RunResult.started``), so a study's ``started`` counts refusals as 0
+ON_ERROR = {"started": False}
 #: Row fields that differ between two runs of the same settings (time, memory, provenance).
 VOLATILE = frozenset(
     {
@@ -67,7 +70,7 @@ def run_row(settings: dict, trace: bool = False, camera_thread: bool | None = No
         row["failed"] = bool(r.lost or not math.isfinite(r.mean_error_px))
         row["error"] = None
     except Exception as e:  # a failed run is a result of the study, not a crash of it
-        row = {f.name: None for f in dataclasses.fields(RunResult)}
+        row = {f.name: None for f in dataclasses.fields(RunResult)} | ON_ERROR
         row["failed"] = True
         row["error"] = f"{type(e).__name__}: {e}".strip()
     row = plain(row)

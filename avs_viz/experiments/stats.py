@@ -8,16 +8,18 @@ import math
 
 import numpy as np
 
+from .rows import ON_ERROR
 from .studyfile import Output, Study
 
 
 def _values(study: Study, rows: dict, metric: str) -> dict:
-    """``{cell: {seed: value}}`` of a metric (finite values of runs without error)."""
+    """``{cell: {seed: value}}`` of a metric (finite values of runs without error; a run that
+    raised gives only its :data:`~avs_viz.experiments.rows.ON_ERROR` metrics, ``started`` 0)."""
     vals: dict = {}
     for r in study.runs:
         row = rows.get(r.key)
         d = vals.setdefault(r.cell, {})
-        if row is None or row.get("error"):
+        if row is None or (row.get("error") and metric not in ON_ERROR):
             continue
         v = row.get(metric)
         if isinstance(v, bool):

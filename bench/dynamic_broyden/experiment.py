@@ -23,18 +23,14 @@ from __future__ import annotations
 import argparse
 import json
 import math
-import sys
-from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
-
-from avs_viz.config import ControllerConfig, RunConfig  # noqa: E402
-from avs_viz.controller.control import servo_command  # noqa: E402
-from avs_viz.controller.dynamic_broyden import DynamicBroyden, DynamicRLS, target_random_walk  # noqa: E402
-from avs_viz.controller.jacobian import RLSJacobian  # noqa: E402
-from avs_viz.sim import Simulation  # noqa: E402
+from avs_viz.config import ControllerConfig, RunConfig
+from avs_viz.controller.control import servo_command
+from avs_viz.controller.dynamic_broyden import DynamicBroyden, DynamicRLS, target_random_walk
+from avs_viz.controller.jacobian import RLSJacobian
+from avs_viz.sim import Simulation
 
 M, N = 4, 7
 

@@ -1,12 +1,9 @@
-"""Table 1 for the dynamic-Broyden mode beside conventional and extended, and the Jacobian and
-target-velocity errors over time (a PNG for ``docs/dynamic_broyden.md``).
+"""The dynamic-Broyden mode's Jacobian and target-velocity errors over time (a PNG for
+``docs/dynamic_broyden.md``), and what the method needs: variants that reach into the
+controller (a different random walk on ``v``, a dither outside it), so not a study.
 
-Nothing here is tuned: every mode runs with the configuration's defaults.
-
-The table: each cell is one run of the command line,
-``app.py --headless --mode M --vision V --speed S --seed N --duration 20 --json FILE``,
-seeds 0-2, the six Table 1 speeds; mean and max of the left image's error [px] after the
-settling second, averaged (mean) and maximised (max) over the seeds.
+Nothing here is tuned: every mode runs with the configuration's defaults. Table 1 of the
+three modes is a study: ``python app.py --study assets/studies/dynamic_broyden.toml --out DIR``.
 
 The plot: seed 0, geometric vision, 300 and 900 mm/s, one in-process
 :class:`~avs_viz.sim.Simulation` per mode with the true Jacobian every tick. The target's
@@ -16,70 +13,26 @@ arm's pose at the observation (the arm frozen); the controller never sees it. Th
 ``controller.status.v_target`` of the same tick (extended: its filter's velocity;
 dynamic-broyden: the ``v`` column of ``[J | v]``).
 
-    .venv/bin/python bench/dynamic_broyden/table1.py [--visions geometric render] [--jobs 2]
-        [--out bench/dynamic_broyden/out] [--png docs/dynamic_broyden_errors.png]
+The variants: 20 s geometric runs, seeds 0-2, 300 and 900 mm/s, one after another in this
+process (``bench/`` times things; this is the one table of it that is not a study).
+
+    python bench/dynamic_broyden/errors.py [--png docs/dynamic_broyden_errors.png] [--no-plot] [--no-ablation]
 """
 
 from __future__ import annotations
 
 import argparse
 import json
-import subprocess
-import sys
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
 
+from avs_viz.config import RunConfig, WorldConfig
+from avs_viz.sim import Simulation
+
 ROOT = Path(__file__).resolve().parents[2]
-sys.path.insert(0, str(ROOT))
-
-from avs_viz.config import TABLE1_SPEEDS, RunConfig, WorldConfig  # noqa: E402
-from avs_viz.sim import Simulation  # noqa: E402
-
 MODES = ("conventional", "extended", "dynamic-broyden")
 SEEDS = (0, 1, 2)
-
-
-def one_run(vision: str, mode: str, speed: int, seed: int, out: Path) -> dict:
-    f = out / f"{vision}_{mode}_{speed}_{seed}.json"
-    if not f.exists():
-        cmd = [
-            sys.executable,
-            str(ROOT / "app.py"),
-            "--headless",
-            "--mode",
-            mode,
-            "--vision",
-            vision,
-            "--speed",
-            str(speed),
-            "--seed",
-            str(seed),
-            "--duration",
-            "20",
-            "--json",
-            str(f),
-        ]
-        p = subprocess.run(cmd, capture_output=True, text=True, timeout=900, cwd=ROOT)
-        if p.returncode != 0:
-            raise SystemExit(f"{' '.join(cmd)} failed: {p.stderr.strip()}")
-    return json.loads(f.read_text())
-
-
-def table(rows: dict, vision: str) -> str:
-    head = "| speed [mm/s] | " + " | ".join(f"{m} mean / max [px]" for m in MODES) + " |"
-    lines = [head, "| --- |" + " --- |" * len(MODES)]
-    for s in TABLE1_SPEEDS:
-        cells = []
-        for m in MODES:
-            runs = [rows[(vision, m, s, n)] for n in SEEDS]
-            mean = np.mean([r["mean_error_px"] for r in runs])
-            mx = np.max([r["max_error_px"] for r in runs])
-            lost = sum(r["lost_ticks"] for r in runs)
-            cells.append(f"{mean:.2f} / {mx:.1f}" + (f" ({lost} lost ticks)" if lost else ""))
-        lines.append(f"| {s} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
 
 
 def series(mode: str, speed: float, seed: int = 0, duration: float = 20.0) -> dict:
@@ -191,30 +144,21 @@ def plot(png: Path) -> dict:
     return summary
 
 
-def main() -> None:
+def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--visions", nargs="+", default=["geometric", "render"], choices=["geometric", "render"])
-    ap.add_argument("--jobs", type=int, default=2)
-    ap.add_argument("--out", type=Path, default=ROOT / "bench/dynamic_broyden/out")
     ap.add_argument("--png", type=Path, default=ROOT / "docs/dynamic_broyden_errors.png")
     ap.add_argument("--no-plot", action="store_true")
     ap.add_argument("--no-ablation", action="store_true")
-    a = ap.parse_args()
-    a.out.mkdir(parents=True, exist_ok=True)
-    keys = [(v, m, s, n) for v in a.visions for m in MODES for s in TABLE1_SPEEDS for n in SEEDS]
-    with ThreadPoolExecutor(a.jobs) as pool:
-        rows = dict(zip(keys, pool.map(lambda k: one_run(*k, a.out), keys)))
-    for v in a.visions:
-        print(f"\n{v} vision, seeds {SEEDS[0]}-{SEEDS[-1]}, 20 s, line path\n")
-        print(table(rows, v))
+    a = ap.parse_args(argv)
     if not a.no_ablation:
-        print("\nwhat the method needs (geometric, seeds 0-2, after 1 s; dJ, dv means over ticks and seeds)\n")
+        print("what the method needs (geometric, seeds 0-2, after 1 s; dJ, dv means over ticks and seeds)\n")
         print(ablation())
     if not a.no_plot:
         summary = plot(a.png)
-        print(f"\nafter 1 s of tracking, seed 0 (plot {a.png.relative_to(ROOT)}):")
+        print(f"\nafter 1 s of tracking, seed 0 (plot {a.png}):")
         print(json.dumps(summary, indent=1, allow_nan=False))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    raise SystemExit(main())
