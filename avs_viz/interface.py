@@ -111,6 +111,9 @@ class Truth(Protocol):
         """The true joint values now, (n,) [rad]."""
         ...
 
+    #: the joint values at the start, (n,) [rad] (the posture metric: ``posture_offset_rad``)
+    q0: np.ndarray
+
     def target_position(self) -> np.ndarray:
         """The target's true position now, (3,) [m] (world frame)."""
         ...

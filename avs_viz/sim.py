@@ -133,6 +133,12 @@ class RunResult:
     mujoco_version: str | None = None
     #: every resolved setting of the run under its path (``avs_viz.config.config_dict``)
     config: dict = field(default_factory=dict)
+    # the start-up (docs/calibration.md): a run that got to its summary started (a run that
+    # raised, e.g. a refused calibration, is a study row with ``started`` false and no other
+    # metric); the posture offset is the largest joint's distance from the start posture at
+    # the end of the run [rad], from the world's joints (an evaluation figure, as the error is)
+    started: bool = True
+    posture_offset_rad: float = float("nan")
 
     def to_json(self) -> dict:
         """The documented keys, as strict JSON values: ``None`` (``null``) where a number does
@@ -502,6 +508,14 @@ class Simulation:
                 progress(i + 1, n_track)
         return self.summary(time.perf_counter() - t0)
 
+    def _posture_offset(self) -> float:
+        """The largest joint's distance from the start posture now [rad], from the world's truth
+        (NaN without it)."""
+        truth = self.world.truth
+        if truth is None:
+            return float("nan")
+        return float(np.max(np.abs(np.asarray(truth.q) - truth.q0)))
+
     def summary(self, wall_s: float) -> RunResult:
         rc = self.run_config
         wc = rc.world
@@ -554,6 +568,8 @@ class Simulation:
             world=wc.engine,
             mujoco_version=mujoco_version() if wc.engine == "mujoco" else None,
             config=config_dict(rc),
+            started=True,
+            posture_offset_rad=self._posture_offset(),
         )
 
     def close(self) -> None:

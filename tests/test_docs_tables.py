@@ -213,7 +213,7 @@ def test_hardware_md_figures_of_the_paper_plant_geometric():
 # --- studies (docs/studies/*/) -----------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("name", ["hardware", "ablation", "envelope"])
+@pytest.mark.parametrize("name", ["hardware", "ablation", "envelope", "startup", "startup_heldout", "dynamic_broyden"])
 def test_study_report_is_what_its_rows_give(name, tmp_path):
     """``report.md`` is ``write_report`` of the committed rows, word for word (its tables, and the
     code's commit)."""
@@ -309,32 +309,40 @@ def test_envelope_figures():
 # --- start-up (docs/studies/startup/*.json) --------------------------------------------------------
 
 
-def _not_lost(runs) -> dict:
+def _study_rows(name: str) -> list[tuple[dict, dict]]:
+    """``[(cell, row)]`` of the committed study ``docs/studies/NAME`` (its study.toml places each row)."""
+    folder = DOCS / "studies" / name
+    study = load_study(folder / "study.toml")
+    rows = read_rows(folder)
+    return [(dict(r.cell), rows[r.key]) for r in study.runs]
+
+
+def _not_lost(cells) -> dict:
     out = defaultdict(int)
-    for r in runs:
-        out[(r["scene"], r["vision"], r["noise_px"])] += bool(r["started"] and not r["lost"])
+    for cell, r in cells:
+        out[(cell["variant"], cell["vision"], float(cell["noise"]))] += bool(r["started"] and not r["lost"])
     return out
 
 
-STARTUP = json.loads((DOCS / "studies/startup/startup.json").read_text())
+STARTUP = _study_rows("startup")
 NOISES = (0.3, 1.0, 2.0, 3.0)
 SCENE_VISION = [("default", "render"), ("default", "geometric"), ("paper", "render"), ("paper", "geometric")]
 
 
 def test_calibration_md_startup_table_now():
-    """docs/calibration.md's last start-up table: not lost of 20, from ``startup.json``."""
-    count = _not_lost(r for r in STARTUP if r["calibration"] == "pooled")
-    assert all(r["started"] for r in STARTUP)
-    tab = table_after(DOCS / "calibration.md", "every start-up goal is met\n(`docs/studies/startup/startup.md`):")
+    """docs/calibration.md's last start-up table: not lost of 20, from the start-up study's rows."""
+    count = _not_lost(STARTUP)
+    assert all(r["started"] for _, r in STARTUP) and len(STARTUP) == 320
+    tab = table_after(DOCS / "calibration.md", "every start-up goal is met\n(`docs/studies/startup/report.md`; the")
     assert [tuple(r[:2]) for r in tab[1:]] == SCENE_VISION
     for row in tab[1:]:
         assert [int(c) for c in row[2:]] == [count[(row[0], row[1], n)] for n in NOISES], row
 
 
 def test_hardware_md_startup_table():
-    """docs/hardware.md, Start-up: the counts outside the brackets from ``startup.json`` (those in
-    them are of an older controller, docs/calibration.md, not committed)."""
-    count = _not_lost(r for r in STARTUP if r["calibration"] == "pooled")
+    """docs/hardware.md, Start-up: the counts outside the brackets from the start-up study's rows
+    (those in them are of an older controller, docs/calibration.md, not committed)."""
+    count = _not_lost(STARTUP)
     tab = table_after(DOCS / "hardware.md", "(`docs/controller_hardware.md` Sec. 3) in brackets:")
     assert [(r[0].split()[0], r[1]) for r in tab[1:]] == SCENE_VISION
     for row in tab[1:]:
@@ -343,19 +351,19 @@ def test_hardware_md_startup_table():
 
 
 def test_hardware_md_heldout_startup_table():
-    """docs/hardware.md: the held-out seeds 20-59, not lost of 40 and the median posture [rad],
-    before (``heldout-before.json``) and now (``heldout.json``)."""
+    """docs/hardware.md: the held-out seeds 20-59, not lost of 40 and the median posture [rad]
+    (the report's mean in brackets), before and now, from the held-out study's rows."""
+    cells = _study_rows("startup_heldout")
     tab = table_after(DOCS / "hardware.md", "| posture pull |")
-    for row, name in zip(tab[1:], ("heldout-before", "heldout")):
-        runs = json.loads((DOCS / f"studies/startup/{name}.json").read_text())
+    variants = sorted({c["variant"] for c, _ in cells}, key=lambda v: "now" in v or "after" in v)
+    assert len(variants) == 2 and len(tab) == 3
+    for row, name in zip(tab[1:], variants):
         want = []
         for noise in (2.0, 3.0):
-            rs = [r for r in runs if r["noise_px"] == noise]
+            rs = [r for c, r in cells if c["variant"] == name and float(c["noise"]) == noise]
             assert len(rs) == 40
-            want += [
-                sum(1 for r in rs if r["started"] and not r["lost"]),
-                float(np.median([r["posture_rad"] for r in rs])),
-            ]
+            posture = [r["posture_offset_rad"] for r in rs]
+            want += [sum(1 for r in rs if r["started"] and not r["lost"]), float(np.median(posture)), np.mean(posture)]
         assert_numbers(" ".join(row[1:]), want, f"heldout {name}")
 
 
