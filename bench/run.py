@@ -4,7 +4,8 @@
     python bench/run.py            # full run, a few minutes
     python bench/run.py --quick    # fewer repeats and shorter runs (CI smoke, < 1 min)
     python bench/run.py --json bench.json
-    python bench/run.py --only stages,sweep   # parts: startup, stages, viser, demo, rtf, sweep, scaling
+    python bench/run.py --only stages,sweep   # parts: startup, stages, viser, demo, rtf, sweep, scaling, peer
+    python bench/run.py --only peer --peer-python /work/mvtb-venv/bin/python
 
 Plain Python, ``time.perf_counter`` and no extra service. Every stage is timed on the real
 objects: a :class:`~avs_viz.sim.Simulation` is built, explores, tracks for a while, and
@@ -24,6 +25,12 @@ Figures are wall-clock medians with the 10th-90th percentile spread. The machine
 shared: the load average (and the kernel's CPU pressure, where available) is printed
 before and after, so a reader can judge the figures.
 
+``peer`` times a peer's controller step side by side with ours: Corke's Machine Vision
+Toolbox ``IBVS.step`` (its canned four-point example, ``bench/mvtb_peer.py``) in a venv of its
+own, run as a subprocess (the toolbox brings ``opencv-python``, which would replace our
+headless OpenCV), against ``AVSController.step`` replayed on a geometric run's captured
+observations, and the whole geometric tick. Without the peer's venv the part says how to make it.
+
 The full run times the default Table 1 sweep (3 seeds x 20 s, geometric vision) on one
 worker and on one worker per core; ``--quick`` runs it with 1 seed x 2 s and does not
 judge the sweep's goal.
@@ -37,6 +44,7 @@ import json
 import math
 import os
 import platform
+import statistics
 import sys
 import tempfile
 import time
@@ -538,6 +546,89 @@ def tick_rows(cap: Capture, n_ticks: int) -> list[Row]:
     return [make_row(f"{cap.vision}/tick", f"whole tick, {cap.vision} vision", samples, 1.0)]
 
 
+# ---------------------------------------------------------------------------- peer
+#: the environment variable naming the peer's python (Machine Vision Toolbox installed)
+PEER_ENV = "AVS_MVTB_PYTHON"
+#: where the peer's venv is looked for when neither --peer-python nor the variable names one
+PEER_VENVS = (ROOT / ".mvtb-venv", ROOT.parent / "mvtb-venv")
+PEER_HOWTO = (
+    "python3 -m venv {venv} && {venv}/bin/pip install machinevision-toolbox-python roboticstoolbox-python\n"
+    "then: python bench/run.py --only peer --peer-python {venv}/bin/python (or set {env})"
+)
+
+
+def peer_python(given: str | None = None) -> Path | None:
+    """The peer's python: ``given``, else ``$AVS_MVTB_PYTHON``, else a venv of :data:`PEER_VENVS` that exists."""
+    if given:
+        return Path(given)
+    if os.environ.get(PEER_ENV):
+        return Path(os.environ[PEER_ENV])
+    for venv in PEER_VENVS:
+        if (venv / "bin" / "python").exists():
+            return venv / "bin" / "python"
+    return None
+
+
+def run_peer(python: Path, steps: int, warmup: int) -> dict:
+    """``bench/mvtb_peer.py`` in the peer's python: its JSON line (median, p10, p90 [ms], versions)."""
+    import subprocess
+
+    out = subprocess.run(
+        [str(python), str(ROOT / "bench" / "mvtb_peer.py"), str(steps), str(warmup)],
+        capture_output=True,
+        text=True,
+        timeout=600,
+        cwd=tempfile.gettempdir(),  # not the project's tree: the peer imports nothing of ours
+    )
+    if out.returncode != 0:
+        raise RuntimeError(f"the peer's bench failed ({python}):\n{out.stderr[-2000:]}")
+    return json.loads(out.stdout.strip().splitlines()[-1])
+
+
+def peer_rows(python: Path | None, steps: int, rounds: int, capture_ticks: int, repeats: int, log=print) -> list[Row]:
+    """Our ``AVSController.step`` and the geometric tick against the peer's ``IBVS.step``, one run.
+
+    Both are medians of many steps after a warm-up; ``rounds`` alternations (the peer, then
+    ours) so that a change of the machine's load shows in both. Ours replays a geometric
+    run's captured tracking ticks on fresh copies of the controller (as ``stages`` does).
+    """
+    if python is None or not python.exists():
+        venv = PEER_VENVS[-1]
+        how = PEER_HOWTO.format(venv=venv, env=PEER_ENV)
+        log(f"peer: no Machine Vision Toolbox venv found; make one with\n  {how}")
+        return []
+    cap = capture("geometric", capture_ticks)
+    states = [x for x in cap.controller_states if x[0].phase == "track"]
+    peer, ours, info = [], [], {}
+    for _ in range(rounds):
+        info = run_peer(python, steps, warmup=max(50, steps // 10))
+        peer.append(info)
+        ours += time_calls(lambda a: a[0].step(a[1]), states, repeats, setup=lambda x: (_clean_copy(x[0]), x[1]))
+    tick = time_calls(lambda _: cap.sim.tick(), [0] * max(capture_ticks, 100), 1, warmup=5)
+    versions = ", ".join(f"{k} {v}" for k, v in info["versions"].items())
+    p_med = statistics.median(r["median_ms"] for r in peer)
+    p10 = statistics.median(r["p10_ms"] for r in peer)
+    p90 = statistics.median(r["p90_ms"] for r in peer)
+    n = sum(r["n"] for r in peer)
+    rows = [
+        Row(
+            "peer/mvtb_ibvs.step",
+            "Machine Vision Toolbox IBVS.step (canned 4-point example, its own venv)",
+            p_med,
+            p10,
+            p90,
+            n,
+            note=f"{versions}; per round: " + ", ".join(f"{r['median_ms']:.3f}" for r in peer) + " ms",
+        ),
+        make_row("peer/avs.step", "AVSController.step, geometric run", ours),
+        make_row("peer/geometric_tick", "whole tick, geometric vision", tick),
+    ]
+    for key, label in (("peer/avs.step", "AVSController.step"), ("peer/geometric_tick", "geometric tick")):
+        r = next(x for x in rows if x.key == key)
+        rows.append(Row(f"{key}/ratio", f"{label} / IBVS.step", r.median / p_med, math.nan, math.nan, 1, unit="x"))
+    return rows
+
+
 # ---------------------------------------------------------------------------- viser
 def viser_rows(repeats: int, ticks: int) -> list[Row]:
     """The demo's scene update with one client-free server (no browser attached)."""
@@ -1015,6 +1106,8 @@ class Settings:
     warm_ticks: int = 15  # tracking ticks before the capture starts
     sweep_speeds: tuple | None = None  # None: the six of Table 1
     sweep_jobs: tuple | None = None  # None: 1 and every core
+    peer_steps: int = 3000  # the peer's timed steps per round
+    peer_rounds: int = 2  # alternations of the peer's and our timing
 
     @classmethod
     def make(cls, quick: bool) -> Settings:
@@ -1034,6 +1127,8 @@ class Settings:
                 10,
                 startup_repeats=1,
                 demo_seconds=4.0,
+                peer_steps=500,
+                peer_rounds=1,
             )
         return cls(
             False,
@@ -1054,7 +1149,10 @@ class Settings:
 
 
 def run_all(
-    settings: Settings, parts=("startup", "stages", "viser", "demo", "rtf", "sweep", "scaling"), log=print
+    settings: Settings,
+    parts=("startup", "stages", "viser", "demo", "rtf", "sweep", "scaling", "peer"),
+    log=print,
+    peer: str | None = None,
 ) -> dict:
     """Run the chosen parts; returns the report dict (machine, settings, rows, goals)."""
     t_start = time.perf_counter()
@@ -1095,6 +1193,9 @@ def run_all(
     if "scaling" in parts:
         log("scaling with landmarks and image size ...")
         rows += scaling_rows(s.scale_landmarks, s.scale_sizes, s.scale_ticks)
+    if "peer" in parts:
+        log("the controller step against Machine Vision Toolbox's IBVS.step ...")
+        rows += peer_rows(peer_python(peer), s.peer_steps, s.peer_rounds, s.capture_ticks, max(s.repeats, 10), log=log)
     report["load_after"] = load_now()
     report["bench_wall_s"] = time.perf_counter() - t_start
     report["goals"] = check_goals(rows, s)
@@ -1122,7 +1223,7 @@ def _fmt(v: float | None, unit: str = "ms") -> str:
     if v is None or not math.isfinite(v):
         return ""
     if unit == "x":
-        return f"{v:.1f}x"
+        return f"{v:.2f}x" if v < 10 else f"{v:.1f}x"
     if unit in ("s", "MB"):
         return f"{v:.1f} {unit}"
     return f"{v:.3f}" if v < 10 else f"{v:.1f}"
@@ -1139,6 +1240,7 @@ SECTIONS = (
     ("rtf/", "Headless throughput"),
     ("sweep/", "Table 1 sweep wall time"),
     ("scale/", "Scaling: tick time against landmarks and image size"),
+    ("peer/", "The controller step against a peer (Machine Vision Toolbox IBVS.step), one run"),
     ("lever/", "What-if: the settings that dominate render mode (not what the simulation runs)"),
 )
 
@@ -1192,12 +1294,20 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", type=Path, metavar="FILE", help="also write the report as JSON")
     p.add_argument(
         "--only",
-        default="startup,stages,viser,demo,rtf,sweep,scaling",
+        default="startup,stages,viser,demo,rtf,sweep,scaling,peer",
         help="comma-separated parts to run (default: %(default)s)",
+    )
+    p.add_argument(
+        "--peer-python",
+        metavar="PATH",
+        help=f"the python of a venv with machinevision-toolbox-python and roboticstoolbox-python "
+        f"(default: ${PEER_ENV}, else {PEER_VENVS[0]} or {PEER_VENVS[1]} if it exists)",
     )
     args = p.parse_args(argv)
     parts = tuple(x.strip() for x in args.only.split(",") if x.strip())
-    report = run_all(Settings.make(args.quick), parts, log=lambda msg: print(msg, file=sys.stderr, flush=True))
+    report = run_all(
+        Settings.make(args.quick), parts, log=lambda msg: print(msg, file=sys.stderr, flush=True), peer=args.peer_python
+    )
     print(markdown(report))
     if args.json:
         from avs_viz.jsonout import dumps
