@@ -296,6 +296,10 @@ class IMMTargetFilter(_Kinematics):
         Q_cv[:2, :2] = accel_px_s2**2 * np.array([[T**4 / 4, T**3 / 2], [T**3 / 2, T**2]])
         self.F = np.stack([F_cv, F_ca])  # (2, 3, 3)
         self.Q = np.stack([Q_cv, Q_ca])  # (2, 3, 3)
+        # the same, shaped for the per-tick products over (model, coordinate)
+        self._F, self._FT, self._Q = self.F[:, None], self.F.transpose(0, 2, 1)[:, None], self.Q[:, None]
+        self._HF = self.F[:, None, 0]  # (2, 1, 3): H F per model
+        self._Q00 = self.Q[:, 0, 0, None]  # (2, 1): H Q H^T per model
         self.Pi = np.array([[1 - p_switch, p_switch], [p_switch, 1 - p_switch]])
         self.beta = beta
         self.reset()
@@ -345,61 +349,70 @@ class IMMTargetFilter(_Kinematics):
             raise ValueError(f"update expects ({self.m},) target motion, got {dx.shape}")
         T = self.dt
         s = self._s + dx
-        restart = np.full(self.m, self.n == 1)  # the second measurement: start from two points
+        mu, xj, Pj, R = self.mu, self._xj, self._Pj, self.R
+        # the coordinates restarted from their last two measurements (None: none); the second
+        # measurement starts them all so
+        restart = np.ones(self.m, dtype=bool) if self.n == 1 else None
         if self.n >= 3:
             # each model's own prediction, before mixing: a step of velocity surprises both
-            x_own = np.einsum("jkl,jml->jmk", self.F, self._xj)[..., 0]  # (2, m)
-            FPF = np.einsum("jk,jmkl,jl->jm", self.F[:, 0], self._Pj, self.F[:, 0])  # (2, m): H F P F^T H^T
-            S_own = FPF + self.Q[:, None, 0, 0] + self.R[None]
-            y_own = s[None] - x_own  # (2, m)
-            surprise = (y_own**2 / S_own).min(0) > self.gate**2  # (m,)
-            # a surprise the tick before, the same way, confirms a step of velocity; so does a
-            # first one no faster than a reversal of the recent speed (plus a difference's
-            # noise); a first one faster may be an outlier (a VSTIF of weak geometry): its step
-            # is held to the prediction
-            sign = np.sign(y_own[0])
-            v_step = np.abs(s - self._s) / T  # (m,) the speed a restart would take
-            reversal = v_step <= self.REVERSAL_RATIO * self._v_peak + np.sqrt(2 * self.R) / T
-            restart = surprise & ((self._surprise == sign) | reversal)
-            held = surprise & ~restart
-            if held.any():
-                s = np.where(held, (self.mu * x_own).sum(0), s)
-            self._surprise = np.where(held, sign, 0.0)
-        # mixing
-        c = self.Pi.T @ self.mu  # (2, m): c_j
-        w = self.Pi[:, :, None] * self.mu[:, None, :] / c[None, :, :]  # (i, j, m): mu_{i|j}
-        x0 = np.einsum("ijm,imk->jmk", w, self._xj)  # (2, m, 3)
-        d = self._xj[:, None] - x0[None]  # (i, j, m, 3)
-        P0 = np.einsum("ijm,ijmkl->jmkl", w, self._Pj[:, None] + d[..., :, None] * d[..., None, :])
+            hf = self._HF  # (2, 1, 3): H F per model
+            x_own = (xj * hf).sum(-1)  # (2, m): H F x
+            FPF = ((Pj @ hf[..., None])[..., 0] * hf).sum(-1)  # (2, m): H F P F^T H^T
+            S_own = FPF + self._Q00 + R
+            y_own = s - x_own  # (2, m)
+            surprise = (y_own * y_own / S_own).min(0) > self.gate**2  # (m,)
+            if surprise.any():
+                # a surprise the tick before, the same way, confirms a step of velocity; so does a
+                # first one no faster than a reversal of the recent speed (plus a difference's
+                # noise); a first one faster may be an outlier (a VSTIF of weak geometry): its
+                # step is held to the prediction
+                sign = np.sign(y_own[0])
+                v_step = np.abs(s - self._s) / T  # (m,) the speed a restart would take
+                reversal = v_step <= self.REVERSAL_RATIO * self._v_peak + np.sqrt(2 * R) / T
+                restart = surprise & ((self._surprise == sign) | reversal)
+                held = surprise & ~restart
+                if held.any():
+                    s = np.where(held, (mu * x_own).sum(0), s)
+                self._surprise = np.where(held, sign, 0.0)
+                if not restart.any():
+                    restart = None
+            else:
+                self._surprise = np.zeros(self.m)
+        # mixing: w[i, j] = mu_{i|j}, (2, 2, m)
+        c = self.Pi.T @ mu  # (2, m): c_j
+        w = self.Pi[:, :, None] * (mu[:, None] / c)  # (i, j, m)
+        x0 = (w[..., None] * xj[:, None]).sum(0)  # (2, m, 3)
+        d = xj[:, None] - x0  # (i, j, m, 3)
+        P0 = (w[..., None, None] * (Pj[:, None] + d[..., :, None] * d[..., None, :])).sum(0)  # (2, m, 3, 3)
         # each model's Kalman step
-        F = self.F[:, None]  # (2, 1, 3, 3)
-        x = np.einsum("jkl,jml->jmk", self.F, x0)  # (2, m, 3)
-        P = F @ P0 @ np.swapaxes(F, -1, -2) + self.Q[:, None]  # (2, m, 3, 3)
-        y = s[None] - x[..., 0]  # (2, m)
+        x = x0 @ self._FT[:, 0]  # (2, m, 3): F x0
+        P = self._F @ P0 @ self._FT + self._Q  # (2, m, 3, 3)
+        y = s - x[..., 0]  # (2, m)
         HPH = P[..., 0, 0]
         if self.n >= 3:
-            y_c = (self.mu * y).sum(0)
-            hph_c = (self.mu * (HPH + (y - y_c) ** 2)).sum(0)
-            e2 = np.minimum(y_c * y_c, 4.0 * (hph_c + self.R))  # an outlier teaches at most (2 sigma)^2
-            R_new = np.maximum(self.R_min, (1 - self.beta) * self.R + self.beta * (e2 - hph_c))
-            self.R = np.where(restart, self.R, R_new)
-        S = HPH + self.R[None]  # (2, m)
+            y_c = (mu * y).sum(0)
+            e = y - y_c
+            hph_c = (mu * (HPH + e * e)).sum(0)
+            e2 = np.minimum(y_c * y_c, 4.0 * (hph_c + R))  # an outlier teaches at most (2 sigma)^2
+            R_new = np.maximum(self.R_min, (1 - self.beta) * R + self.beta * (e2 - hph_c))
+            R = self.R = R_new if restart is None else np.where(restart, R, R_new)
+        S = HPH + R  # (2, m)
         K = P[..., :, 0] / S[..., None]  # (2, m, 3)
         x = x + K * y[..., None]
         P = P - K[..., :, None] * P[..., None, 0, :]
         if self.n >= 2:
             lik = np.exp(-0.5 * y * y / S) / np.sqrt(2 * np.pi * S)  # (2, m)
             mu = lik * c + 1e-300
-            self.mu = mu / mu.sum(0)
-        if restart.any():
-            R = self.R[restart]
+            mu = self.mu = mu / mu.sum(0)
+        if restart is not None:
+            Rr = R[restart]
             x[:, restart] = np.column_stack([s, (s - self._s) / T, np.zeros(self.m)])[restart]
             Pr = np.zeros((int(restart.sum()), 3, 3))
-            Pr[:, 0, 0], Pr[:, 0, 1], Pr[:, 1, 0], Pr[:, 1, 1] = R, R / T, R / T, 2 * R / T**2
+            Pr[:, 0, 0], Pr[:, 0, 1], Pr[:, 1, 0], Pr[:, 1, 1] = Rr, Rr / T, Rr / T, 2 * Rr / T**2
             P[:, restart] = Pr
-            self.mu[:, restart] = np.array([[0.99], [0.01]])
+            mu[:, restart] = np.array([[0.99], [0.01]])
         self._xj, self._Pj, self._s = x, P, s
-        self._x = (self.mu[..., None] * x).sum(0)
+        self._x = (mu[..., None] * x).sum(0)
         self._v_peak = np.maximum(np.abs(self._x[:, 1]), self.PEAK_DECAY * self._v_peak)
         self.n += 1
         return self.velocity
