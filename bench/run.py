@@ -625,7 +625,8 @@ def peer_rows(python: Path | None, steps: int, rounds: int, capture_ticks: int, 
     ]
     for key, label in (("peer/avs.step", "AVSController.step"), ("peer/geometric_tick", "geometric tick")):
         r = next(x for x in rows if x.key == key)
-        rows.append(Row(f"{key}/ratio", f"{label} / IBVS.step", r.median / p_med, math.nan, math.nan, 1, unit="x"))
+        ratio = r.median / p_med
+        rows.append(Row(f"{key}/ratio", f"{label} / IBVS.step (medians)", ratio, ratio, ratio, 1, unit="x"))
     return rows
 
 
