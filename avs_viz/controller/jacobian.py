@@ -67,8 +67,7 @@ class JacobianEstimator:
 
     def _checked(self, dtheta, dx) -> tuple[np.ndarray, np.ndarray]:
         """``dtheta`` (n,) and ``dx`` (m,) as float64; a wrong shape raises ValueError."""
-        dtheta = np.asarray(dtheta, dtype=float).reshape(-1)
-        dx = np.asarray(dx, dtype=float).reshape(-1)
+        dtheta, dx = _vector(dtheta), _vector(dx)
         m, n = self.J.shape
         if dtheta.shape != (n,) or dx.shape != (m,):
             raise ValueError(f"update expects dtheta ({n},) and dx ({m},), got {dtheta.shape} and {dx.shape}")
@@ -131,9 +130,9 @@ class RLSJacobian(JacobianEstimator):
         s = self.rho + dtheta @ Pd
         if not s > 0:
             return False
-        J = self.J + np.outer(dx - self.J @ dtheta, Pd) / s  # (m, n)
-        P = (self.P - np.outer(Pd, Pd) / s) / self.rho  # (n, n), symmetric
-        trace = np.trace(P)
+        J = self.J + (dx - self.J @ dtheta)[:, None] * Pd / s  # (m, n)
+        P = (self.P - Pd[:, None] * Pd / s) / self.rho  # (n, n), symmetric
+        trace = float(P.trace())
         if not (math.isfinite(trace) and trace > 0) or not all_finite(J):
             return False
         if trace > self.trace_max:
@@ -166,6 +165,13 @@ class BroydenJacobian(JacobianEstimator):
             return False
         self.J = J
         return True
+
+
+def _vector(a) -> np.ndarray:
+    """``a`` as a float64 vector (itself when it is one already)."""
+    if type(a) is np.ndarray and a.ndim == 1 and a.dtype == np.float64:
+        return a
+    return np.asarray(a, dtype=float).reshape(-1)
 
 
 def make_estimator(config: ControllerConfig, J0: np.ndarray) -> JacobianEstimator:

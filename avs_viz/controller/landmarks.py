@@ -122,11 +122,11 @@ class LandmarkQualifier:
         kept = np.ones(n, dtype=bool)
         n_kept = n
         try:
-            pred, signed, res = _fit_rows(cls, q0, q1, p0, kept)
+            pred, signed, res = _fit_rows(cls, q0, q1, p0, None)
             while n_kept > min_lm:
                 # 4 sigma, sigma from the median residual norm (1.54 sigma for 3-D Gaussian residuals)
                 gate = max(gate_px, 4.0 / 1.54 * statistics.median(res[kept].tolist()))
-                worst = _first_max(res, kept)
+                worst = _first_max(res, kept, n_kept)
                 if res[worst] <= gate:
                     break
                 kept[worst] = False
@@ -139,15 +139,15 @@ class LandmarkQualifier:
         self.resid_avg[idx] = avg
         norms = np.sqrt((avg * avg).sum(axis=1))  # (n,)
         drifter = -1
-        worst = _first_max(norms, kept)
+        worst = _first_max(norms, kept, n_kept)
         # a suspect's residual keeps its direction: its running mean stands out from what its
         # own running mean square would leave of white noise (|mean|^2 ~ alpha/(2 - alpha) ms),
         # not just from zero (under pixel noise every landmark's mean is of the noise's size)
         a = self.DRIFT_ALPHA
         ms = (1 - a) * self.resid_ms[idx] + a * (signed * signed).sum(axis=1)  # (n,)
         self.resid_ms[idx] = ms
-        suspect2 = max(self.DRIFT_FLOOR_PX**2, self.SUSPECT_RATIO**2 * a / (2 - a) * ms[worst])
-        if norms[worst] ** 2 > suspect2 and n_kept > min_lm + 1:
+        suspect2 = max(self.DRIFT_FLOOR_PX**2, self.SUSPECT_RATIO**2 * a / (2 - a) * float(ms[worst]))
+        if float(norms[worst]) ** 2 > suspect2 and n_kept > min_lm + 1:
             without = kept.copy()
             without[worst] = False
             try:
@@ -159,13 +159,13 @@ class LandmarkQualifier:
                     drifter = int(idx[worst])
                     kept, pred, res = without, pred2, r2
         target_pred = pred[-1]
-        if not np.isfinite(target_pred).all():
+        if not math.isfinite(sum(target_pred.tolist())):
             return Qualification(cls.name, n)
         self.note_drifter(drifter)
         kept_all = np.zeros(self.n, dtype=bool)
         kept_all[idx[kept]] = True
-        r = res[kept]
-        return Qualification(cls.name, n, target_pred, kept_all, math.sqrt(np.vdot(r, r) / len(r)))
+        r = res[kept].tolist()
+        return Qualification(cls.name, n, target_pred, kept_all, math.sqrt(math.fsum(x * x for x in r) / len(r)))
 
     def note_drifter(self, drifter: int) -> None:
         """Record this tick's drift judgement (``-1``: none); reject a landmark judged
@@ -183,16 +183,19 @@ class LandmarkQualifier:
             recent.clear()
 
 
-def _first_max(values: np.ndarray, mask: np.ndarray) -> int:
-    """Index of the first largest of ``values[mask]``, as an index into ``values``."""
+def _first_max(values: np.ndarray, mask: np.ndarray, n_kept: int) -> int:
+    """Index of the first largest of ``values[mask]`` (``n_kept`` of them), as an index into ``values``."""
+    if n_kept == len(values):
+        return int(values.argmax())
     return int(np.where(mask, values, -np.inf).argmax())
 
 
 def _fit_rows(
     cls: type[TransitionModel], q0: np.ndarray, q1: np.ndarray, p0: np.ndarray, rows: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``cls`` fitted to the landmarks ``rows`` (a mask over ``q0``): the prediction of every
-    row of ``p0`` (n + 1, 3), the landmarks' signed residuals (n, 3) and their norms (n,)."""
-    pred = cls.fit(q0[rows], q1[rows]).apply(p0)
+    """``cls`` fitted to the landmarks ``rows`` (a mask over ``q0``, ``None``: all of them):
+    the prediction of every row of ``p0`` (n + 1, 3), the landmarks' signed residuals (n, 3)
+    and their norms (n,)."""
+    pred = (cls.fit(q0, q1) if rows is None else cls.fit(q0[rows], q1[rows])).apply(p0)
     signed = pred[:-1] - q1
     return pred, signed, np.sqrt((signed * signed).sum(axis=1))

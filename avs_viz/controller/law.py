@@ -71,11 +71,11 @@ def servo_command(
     Returns:
         ``(u, v_ro)``: joint velocity (n,) [rad/s] before clamping, and the feed-forward used.
     """
-    J = np.asarray(J, dtype=float)
+    J = _float(J)
     m, n = J.shape
     v = np.zeros(m) if v_ro is None else np.array(v_ro, dtype=float)
-    x_od, x_o, theta = np.asarray(x_od, dtype=float), np.asarray(x_o, dtype=float), np.asarray(theta, dtype=float)
-    home = None if theta_home is None else np.asarray(theta_home, dtype=float)
+    x_od, x_o, theta = _float(x_od), _float(x_o), _float(theta)
+    home = None if theta_home is None else _float(theta_home)
     home_ok = home is None or home.shape == (n,)
     if not (x_od.shape == x_o.shape == v.shape == (m,) and theta.shape == (n,) and home_ok):
         raise ValueError(
@@ -87,7 +87,7 @@ def servo_command(
         dtheta_ahead, horizon = ahead
         x_pred = x_o + J @ dtheta_ahead + v * horizon
         if a_ro is not None:
-            a = np.asarray(a_ro, dtype=float)
+            a = _float(a_ro)
             x_pred = x_pred + a * (0.5 * horizon * horizon)
             v = v + a * (horizon + AHEAD_FF * c.dt)
     elif c.latency_ticks > 0:
@@ -97,11 +97,16 @@ def servo_command(
     u = J_pinv @ (c.gain * (x_od - x_pred) - v)
     if c.null_gain > 0 and home is not None:
         w = c.null_gain * (home - theta)  # (n,)
-        w_max = np.abs(w).max()
+        w_max = float(np.abs(w).max())
         if w_max > c.null_speed_max:  # a far posture is pulled back at a bounded speed
             w *= c.null_speed_max / w_max
         u += w - J_pinv @ (J @ w)  # (I - J^+ J) w
     return u, v
+
+
+def _float(a) -> np.ndarray:
+    """``a`` as a float64 array (itself when it is one already)."""
+    return a if type(a) is np.ndarray and a.dtype == np.float64 else np.asarray(a, dtype=float)
 
 
 def damped_pinv(J: np.ndarray, damping: float) -> np.ndarray:
@@ -135,7 +140,7 @@ def damped_pinv(J: np.ndarray, damping: float) -> np.ndarray:
     if J.ndim != 2:
         raise ValueError(f"damped_pinv expects a 2-D matrix, got shape {J.shape}")
     m, n = J.shape
-    J_max = np.abs(J).max(initial=0.0)
+    J_max = float(np.abs(J).max(initial=0.0))
     if not 0.0 < J_max < math.inf:  # zero, empty or not finite (NaN compares false)
         return np.zeros((n, m))
     if damping >= 1e-4 and m <= n and 1e-140 < J_max < 1e140:

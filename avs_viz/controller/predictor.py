@@ -38,6 +38,7 @@ import math
 import numpy as np
 
 from ..errors import ConfigError
+from .checks import all_finite
 
 __all__ = ["DriveModel", "fir_mean_delay", "fir_remaining"]
 
@@ -91,6 +92,7 @@ class DriveModel:
             raise ConfigError(f"told latency {told_ticks} does not fit a drive model of {self.M} lags")
         self.b0 = np.zeros(self.M)
         self.b0[told_ticks] = 1.0  # b_{N+1} = 1: the command moves the joints N ticks later, exactly
+        self._prior_rhs = self.prior * self.b0  # delta b_0
         if not hasattr(self, "_A"):
             return
         self._solve()
@@ -102,14 +104,20 @@ class DriveModel:
         self._U = np.zeros((self.n, self.M))  # (n, M): the commands in flight, u_{k-1} in column 0
         self._theta: np.ndarray | None = None
         self._t: float | None = None
-        self.b = self.b0.copy()
+        self._prior_A = self.prior * np.eye(self.M)  # delta I
+        self._set_b(self.b0.copy())
         self.n_fits = 0
 
     def _solve(self) -> None:
-        d = self.prior
-        b = np.linalg.solve(self._A + d * np.eye(self.M), self._c + d * self.b0)
+        b = np.linalg.solve(self._A + self._prior_A, self._c + self._prior_rhs)
         if np.isfinite(b).all():
-            self.b = b
+            self._set_b(b)
+
+    def _set_b(self, b: np.ndarray) -> None:
+        """The response is ``b`` (M,): what :meth:`ahead` reads of it, ``R_l`` and ``H``, with it (once per fit)."""
+        self.b = b
+        self._remaining = fir_remaining(b)  # (M,)
+        self._horizon = max(fir_mean_delay(b, self.dt), 0.0)
 
     @property
     def mean_delay_s(self) -> float:
@@ -128,7 +136,7 @@ class DriveModel:
             if ticks == 1:
                 Phi = self._U  # (n, M): joint j's regressors u_{k-1..k-M, j}
                 y = (theta - self._theta) / self.dt  # (n,) [rad/s]
-                if np.isfinite(Phi).all() and np.isfinite(y).all():
+                if all_finite(Phi, y):
                     lam = self.forget
                     self._A = lam * self._A + Phi.T @ Phi
                     self._c = lam * self._c + Phi.T @ y
@@ -152,9 +160,7 @@ class DriveModel:
     def ahead(self) -> tuple[np.ndarray, float]:
         """``(Delta theta_ahead (n,) [rad], H [s])``: the joint motion still to come from the
         commands in flight and the mean delay of the next command's effect (module docstring)."""
-        R = fir_remaining(self.b)  # (M,)
-        U = self._U  # (n, M)
-        return self.dt * (U @ R), max(self.mean_delay_s, 0.0)
+        return self.dt * (self._U @ self._remaining), self._horizon
 
     @staticmethod
     def lag_delay(b: np.ndarray, dt: float) -> tuple[float, float]:

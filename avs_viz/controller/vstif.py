@@ -248,9 +248,11 @@ class ProjectiveModel(TransitionModel):
         a = np.empty((n, 4))  # (L, 4) normalised (x, y, d, 1) at k
         a[:, :3] = c0 * s
         a[:, 3] = 1.0
-        b = (q_k1 - mu) * s  # (L, 3) normalised (x, y, d) at k+1
+        minus_b = (mu - q_k1) * s  # (L, 3) normalised (x, y, d) at k+1, negated
         # equation j of landmark i: [e_j (x) a_i, -b_ij a_i] . h = 0, the design (3L, 16)
-        D = np.concatenate([(_EYE3 * a[:, None, None, :]).reshape(n, 3, 12), -b[:, :, None] * a[:, None, :]], axis=2)
+        D = np.concatenate(
+            [(_EYE3 * a[:, None, None, :]).reshape(n, 3, 12), minus_b[:, :, None] * a[:, None, :]], axis=2
+        )
         D = D.reshape(3 * n, 16)
         lam, V = np.linalg.eigh(D.T @ D)  # ascending
         if lam[1] > EIGH_GAP_MIN * lam[15]:

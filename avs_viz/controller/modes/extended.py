@@ -101,8 +101,7 @@ class ExtendedMode(Mode):
         if not self.host.config.ff_shrink or var is None:
             return v
         v2 = v * v
-        with np.errstate(invalid="ignore", divide="ignore"):
-            w = np.where(v2 > 0, v2 / (v2 + var), 0.0)
+        w = np.divide(v2, v2 + var, out=np.zeros_like(v2), where=v2 > 0)  # 0 where v = 0
         return v * w
 
     @property
