@@ -105,6 +105,7 @@ class DriveModel:
         self._theta: np.ndarray | None = None
         self._t: float | None = None
         self._prior_A = self.prior * np.eye(self.M)  # delta I
+        self._delays = self.dt * np.arange(self.M)  # (i - 1) T [s]
         self._set_b(self.b0.copy())
         self.n_fits = 0
 
@@ -117,7 +118,7 @@ class DriveModel:
         """The response is ``b`` (M,): what :meth:`ahead` reads of it, ``R_l`` and ``H``, with it (once per fit)."""
         self.b = b
         self._remaining = fir_remaining(b)  # (M,)
-        self._horizon = max(fir_mean_delay(b, self.dt), 0.0)
+        self._horizon = max(float(self._delays @ b), 0.0)  # fir_mean_delay(b, dt)
 
     @property
     def mean_delay_s(self) -> float:

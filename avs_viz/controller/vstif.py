@@ -77,6 +77,10 @@ class TransitionModel:
     ``(x, y, d)`` rows (the callers validate) and raise :class:`TransitionFitError` on
     landmarks or points the model cannot handle.
 
+    Args:
+        matrix: the model's matrix, ``shape``; copied unless ``copy=False`` (then, if it is a
+            float64 array, it is taken and made read-only).
+
     Attributes:
         matrix: the model's matrix, ``shape``, read-only.
     """
@@ -85,8 +89,8 @@ class TransitionModel:
     shape: ClassVar[tuple[int, int]]
     min_landmarks: ClassVar[int]
 
-    def __init__(self, matrix: np.ndarray):
-        m = np.array(matrix, dtype=float)
+    def __init__(self, matrix: np.ndarray, copy: bool = True):
+        m = np.array(matrix, dtype=float, copy=copy or None)
         if m.shape != self.shape or not np.isfinite(m).all():
             raise TransitionFitError(f"a {self.name} transition needs a finite {self.shape} matrix, got {m.shape}")
         m.setflags(write=False)
@@ -277,7 +281,7 @@ class ProjectiveModel(TransitionModel):
         H[3, :3] *= s
         H[:, 3] -= H[:, :3] @ mu
         H[:3] += mu[:, None] * H[3]
-        return cls(H)
+        return cls(H, copy=False)  # H is the fit's own
 
     def apply(self, p):
         H = self.matrix
