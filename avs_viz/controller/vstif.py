@@ -77,6 +77,10 @@ class TransitionModel:
     ``(x, y, d)`` rows (the callers validate) and raise :class:`TransitionFitError` on
     landmarks or points the model cannot handle.
 
+    Args:
+        matrix: the model's matrix, ``shape``; copied unless ``copy=False`` (then, if it is a
+            float64 array, it is taken and made read-only).
+
     Attributes:
         matrix: the model's matrix, ``shape``, read-only.
     """
@@ -85,8 +89,8 @@ class TransitionModel:
     shape: ClassVar[tuple[int, int]]
     min_landmarks: ClassVar[int]
 
-    def __init__(self, matrix: np.ndarray):
-        m = np.array(matrix, dtype=float)
+    def __init__(self, matrix: np.ndarray, copy: bool = True):
+        m = np.array(matrix, dtype=float, copy=copy or None)
         if m.shape != self.shape or not np.isfinite(m).all():
             raise TransitionFitError(f"a {self.name} transition needs a finite {self.shape} matrix, got {m.shape}")
         m.setflags(write=False)
@@ -248,9 +252,11 @@ class ProjectiveModel(TransitionModel):
         a = np.empty((n, 4))  # (L, 4) normalised (x, y, d, 1) at k
         a[:, :3] = c0 * s
         a[:, 3] = 1.0
-        b = (q_k1 - mu) * s  # (L, 3) normalised (x, y, d) at k+1
+        minus_b = (mu - q_k1) * s  # (L, 3) normalised (x, y, d) at k+1, negated
         # equation j of landmark i: [e_j (x) a_i, -b_ij a_i] . h = 0, the design (3L, 16)
-        D = np.concatenate([(_EYE3 * a[:, None, None, :]).reshape(n, 3, 12), -b[:, :, None] * a[:, None, :]], axis=2)
+        D = np.concatenate(
+            [(_EYE3 * a[:, None, None, :]).reshape(n, 3, 12), minus_b[:, :, None] * a[:, None, :]], axis=2
+        )
         D = D.reshape(3 * n, 16)
         lam, V = np.linalg.eigh(D.T @ D)  # ascending
         if lam[1] > EIGH_GAP_MIN * lam[15]:
@@ -275,7 +281,7 @@ class ProjectiveModel(TransitionModel):
         H[3, :3] *= s
         H[:, 3] -= H[:, :3] @ mu
         H[:3] += mu[:, None] * H[3]
-        return cls(H)
+        return cls(H, copy=False)  # H is the fit's own
 
     def apply(self, p):
         H = self.matrix
