@@ -41,7 +41,8 @@ def test_the_simulation_example_runs_and_reports_its_errors(capsys):
     assert 0.5 < result.mean_error_px < 5.3 and result.max_error_px < 35.0
     again, out_again = _run_example(code, capsys)
     assert out_again == out and again["errors"] == errors
-    conv, _ = _run_example(code.replace('mode="extended"', 'mode="conventional"'), capsys)
+    assert '"mode": "extended"' in code
+    conv, _ = _run_example(code.replace('"mode": "extended"', '"mode": "conventional"'), capsys)
     assert conv["result"].mode == "conventional"
     assert result.mean_error_px < 0.5 * conv["result"].mean_error_px
 

@@ -450,10 +450,18 @@ def test_a_failed_child_turns_the_compare_off_with_a_notice():
     loop = ControlLoop(_run(), compare="conventional").start(thread=False)
     try:
         loop.tick()
-        os.kill(loop.sim2._proc.pid, signal.SIGKILL)
+        proc = loop.sim2._proc
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.join(timeout=10)  # dead before the next tick asks it
         n = loop.sim.tick_count
-        loop.tick()
-        assert loop.sim2 is None and loop.sim.tick_count == n + 1  # the main simulation went on
+        # the child may have answered the tick already sent before it died: that answer is read
+        # first, and the death is seen at the next tick (one tick at most)
+        for k in range(1, 3):
+            loop.tick()
+            assert loop.sim.tick_count == n + k  # the main simulation goes on every tick
+            if loop.sim2 is None:
+                break
+        assert loop.sim2 is None
         assert "compare off" in loop.status_text() and "ended" in loop.status_text()
         assert not loop.applied_settings()["compare"] and loop.stats()["fault"] is None
         loop.tick()

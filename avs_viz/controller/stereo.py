@@ -52,6 +52,10 @@ With the default, the rectified disparities of a verged rig are of the order of 
 the calibrated parallel rig (~22 px at 1.5 m for f = 324 px, b = 0.1 m), not the raw
 vergence-shifted ones (about -5 px there). The choice changes nothing for the
 ``projective`` transition model, which is exact in any rectified frame.
+
+One concept, one file (and over 500 lines for it): the rectifier is one object whose parts,
+the robust fundamental matrix, the homographies, their checks and the pooled fit over views,
+share its state and its failure modes.
 """
 
 from __future__ import annotations

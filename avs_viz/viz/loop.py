@@ -18,6 +18,9 @@ notice in the status line; after every drained batch the viewer puts every widge
 applied value. A reset or compare builds its new simulations first and swaps them in only
 once they started. The project's own errors (:class:`~avs_viz.errors.AVSError`) are notices;
 an unexpected exception is a fault: printed with its traceback, shown, the loop paused.
+
+One concept (and over 500 lines for it): the loop, its queue and what it drains are one piece
+of state that one thread owns; the widget values it checks are ``viz.widgets``'.
 """
 
 from __future__ import annotations
