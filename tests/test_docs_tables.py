@@ -476,3 +476,22 @@ def test_the_readmes_fig10_figures_are_the_committed_runs():
         assert words in section, words
         assert agrees(re.findall(r"[\d.]+", words)[-1], value), (words, value)
     assert runs["extended AVS, as published"]["lost"] and not runs["extended AVS (ours)"]["lost"]
+
+
+def test_the_readmes_mujoco_figures_are_the_committed_table():
+    """README's MuJoCo section: no run lost, and the ratios it quotes, from table1.json."""
+    doc = json.loads((DOCS / "table1_mujoco_geometric" / "table1.json").read_text())
+    kin = json.loads((DOCS / "table1_geometric" / "table1.json").read_text())
+    assert doc["settings"]["world"] == "mujoco" and all(not r["failed"] for r in doc["runs"])
+    text = " ".join(README.read_text().split())
+
+    def ratio(d, speed):
+        rows = d["table"]
+        return rows["projective12"]["rows"][speed]["mean"] / rows["conventional"]["rows"][speed]["mean"]
+
+    for words, value in (
+        ("0.21x at 300 mm/s", ratio(doc, "300")),
+        ("0.65x at 1200 mm/s", ratio(doc, "1200")),
+        ("(0.60x in our own world's geometric table)", ratio(kin, "1200")),
+    ):
+        assert words in text and agrees(re.search(r"(\d+\.\d+)x", words).group(1), value), (words, value)
