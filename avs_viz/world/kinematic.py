@@ -37,45 +37,27 @@ def _arm_joints(arm: str) -> int:
     return len(ARM_SPECS[arm].q_seed)
 
 
-class KinematicWorld:
-    """The simulated arm and cameras as the run loop sees them (:class:`~avs_viz.interface.World`).
+class SimulatedWorld:
+    """A simulated world as the run loop sees it (:class:`~avs_viz.interface.World`), whoever
+    simulates it: its truth (a :class:`~avs_viz.world.world.World`: the kinematic one, or
+    MuJoCo's) and its vision (geometric, or rendered and tracked), with the lost image pairs
+    and the calibration views' noise. A world is this with its own truth and vision
+    (:class:`KinematicWorld`; :class:`~avs_viz.world.mujoco.run_world.MujocoRunWorld`).
 
     Args:
-        config: the world's settings.
-        seeds: the run's child seed sequences (``SeedSequence(seed).spawn(6)``).
-        seed: the run's seed (the renderer's textures and noise bank; a new path's random curve).
+        truth: the ground truth (metrics and drawing only).
+        vision: what measures it (``measure()``, ``calibration_points(rng)``, ``images``).
+        seeds: the run's child seed sequences (``SeedSequence(seed).spawn(6)``): ``3`` the frame
+            drops, ``4`` the calibration views after the start pose's.
+        seed: the run's seed (a new path's random curve).
         dt: the period of a tick [s].
-        latency_ticks: the controller's latency: the true delay when ``config.plant_delay_s``
-            is ``None`` (a later :meth:`apply` keeps it).
-        camera_thread: render vision: the right camera on a second thread (the same numbers).
-        tracker: render vision: the template trackers' policy (``tracker.*``; default: its defaults).
     """
 
-    def __init__(
-        self,
-        config: WorldConfig,
-        seeds: Sequence[np.random.SeedSequence],
-        seed: int,
-        dt: float,
-        latency_ticks: int = 1,
-        camera_thread: bool = False,
-        tracker: TrackerConfig | None = None,
-    ):
+    def __init__(self, truth, vision, seeds: Sequence[np.random.SeedSequence], seed: int, dt: float):
         #: the ground truth (:class:`~avs_viz.interface.Truth`): metrics and drawing only
-        scenario = FIXED
-        if config.vary_scene:  # the scenario's own stream, the sixth child (world.scenario)
-            scenario = draw_scenario(np.random.default_rng(seeds[5]), _arm_joints(config.arm))
-        self.truth = World(
-            config, np.random.default_rng(seeds[0]), dt=dt, latency_ticks=latency_ticks, scenario=scenario
-        )
+        self.truth = truth
+        self.vision = vision
         self._drop_rng = np.random.default_rng(seeds[3])
-        noise, vision_rng = config.pixel_noise, np.random.default_rng(seeds[1])
-        if config.vision == "render":
-            self.vision = RenderVision(
-                self.truth, noise, vision_rng, seed=seed, camera_thread=camera_thread, tracker=tracker
-            )
-        else:
-            self.vision = GeometricVision(self.truth, noise, vision_rng)
         self._calibration_rng = np.random.default_rng(seeds[4])
         self._marks_taken = 0
         self._seed = int(seed)
@@ -164,7 +146,44 @@ class KinematicWorld:
         self.vision.noise_px = config.pixel_noise
 
     def close(self) -> None:
-        """Stop render vision's second camera thread (if any)."""
+        """Release the vision's resources: render vision's second camera thread, a renderer's GL
+        context (safe to call twice)."""
         close = getattr(self.vision, "close", None)
         if close is not None:
             close()
+
+
+class KinematicWorld(SimulatedWorld):
+    """The simulated arm and cameras as the run loop sees them (:class:`~avs_viz.interface.World`).
+
+    Args:
+        config: the world's settings.
+        seeds: the run's child seed sequences (``SeedSequence(seed).spawn(6)``).
+        seed: the run's seed (the renderer's textures and noise bank; a new path's random curve).
+        dt: the period of a tick [s].
+        latency_ticks: the controller's latency: the true delay when ``config.plant_delay_s``
+            is ``None`` (a later :meth:`apply` keeps it).
+        camera_thread: render vision: the right camera on a second thread (the same numbers).
+        tracker: render vision: the template trackers' policy (``tracker.*``; default: its defaults).
+    """
+
+    def __init__(
+        self,
+        config: WorldConfig,
+        seeds: Sequence[np.random.SeedSequence],
+        seed: int,
+        dt: float,
+        latency_ticks: int = 1,
+        camera_thread: bool = False,
+        tracker: TrackerConfig | None = None,
+    ):
+        scenario = FIXED
+        if config.vary_scene:  # the scenario's own stream, the sixth child (world.scenario)
+            scenario = draw_scenario(np.random.default_rng(seeds[5]), _arm_joints(config.arm))
+        truth = World(config, np.random.default_rng(seeds[0]), dt=dt, latency_ticks=latency_ticks, scenario=scenario)
+        noise, vision_rng = config.pixel_noise, np.random.default_rng(seeds[1])
+        if config.vision == "render":
+            vision = RenderVision(truth, noise, vision_rng, seed=seed, camera_thread=camera_thread, tracker=tracker)
+        else:
+            vision = GeometricVision(truth, noise, vision_rng)
+        super().__init__(truth, vision, seeds, seed, dt)
