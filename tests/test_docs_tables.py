@@ -489,9 +489,21 @@ def test_the_readmes_mujoco_figures_are_the_committed_table():
         rows = d["table"]
         return rows["projective12"]["rows"][speed]["mean"] / rows["conventional"]["rows"][speed]["mean"]
 
+    render = json.loads((DOCS / "table1_mujoco" / "table1.json").read_text())
+    kin_render = json.loads((DOCS / "table1" / "table1.json").read_text())
+    assert render["settings"]["world"] == "mujoco" and all(not r["failed"] for r in render["runs"])
+    rows = render["table"]
+    for speed in ("150", "300", "600", "750", "900", "1200"):
+        ext, conv = rows["projective12"]["rows"][speed], rows["conventional"]["rows"][speed]
+        assert ext["max"] < conv["max"] and rows["dynamic-broyden"]["rows"][speed]["mean"] < conv["mean"]
     for words, value in (
+        ("0.17x conventional's mean at 300 mm/s", ratio(render, "300")),
+        ("0.50x at 900", ratio(render, "900")),
+        ("0.64x at 1200 mm/s", ratio(render, "1200")),
+        ("(our world's render table: 0.60x)", ratio(kin_render, "1200")),
         ("0.21x at 300 mm/s", ratio(doc, "300")),
         ("0.65x at 1200 mm/s", ratio(doc, "1200")),
         ("(0.60x in our own world's geometric table)", ratio(kin, "1200")),
     ):
         assert words in text and agrees(re.search(r"(\d+\.\d+)x", words).group(1), value), (words, value)
+    assert "no run lost in either" in text
