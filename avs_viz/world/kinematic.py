@@ -26,15 +26,11 @@ from ..tracker import TrackerConfig
 from .config import WorldConfig
 from .plant import frame_dropped
 from .robot import ARM_SPECS
-from .scenario import FIXED, draw_scenario
+from .scenario import scenario_of
 from .sensors import GeometricVision, RenderVision
 from .world import World
 
 _FEATURES = tuple(f.name for f in dataclasses.fields(TrackedFeatures))
-
-
-def _arm_joints(arm: str) -> int:
-    return len(ARM_SPECS[arm].q_seed)
 
 
 class SimulatedWorld:
@@ -177,9 +173,7 @@ class KinematicWorld(SimulatedWorld):
         camera_thread: bool = False,
         tracker: TrackerConfig | None = None,
     ):
-        scenario = FIXED
-        if config.vary_scene:  # the scenario's own stream, the sixth child (world.scenario)
-            scenario = draw_scenario(np.random.default_rng(seeds[5]), _arm_joints(config.arm))
+        scenario = scenario_of(config.vary_scene, seeds, len(ARM_SPECS[config.arm].q_seed))
         truth = World(config, np.random.default_rng(seeds[0]), dt=dt, latency_ticks=latency_ticks, scenario=scenario)
         noise, vision_rng = config.pixel_noise, np.random.default_rng(seeds[1])
         if config.vision == "render":

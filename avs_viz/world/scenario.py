@@ -63,3 +63,9 @@ def draw_scenario(rng: np.random.Generator, n_joints: int) -> Scenario:
     depth_spread = float(rng.uniform(*r["depth_spread"]))
     target_offset = float(rng.uniform(-r["target_distance"], r["target_distance"]))
     return Scenario(posture, phase, direction, ring_scale, ring_rotation, depth_spread, target_offset)
+
+
+def scenario_of(vary_scene: bool, seeds, n_joints: int) -> Scenario:
+    """The run's scenario: :data:`FIXED`, or drawn from the sixth seed child (``seeds[5]`` of
+    ``SeedSequence(seed).spawn(6)``) when ``vary_scene`` is on; the same in every world."""
+    return draw_scenario(np.random.default_rng(seeds[5]), n_joints) if vary_scene else FIXED

@@ -22,6 +22,19 @@ from .render import SceneRenderer
 from .world import World
 
 
+def tracked_features(uv_l: np.ndarray, ok_l: np.ndarray, uv_r: np.ndarray, ok_r: np.ndarray) -> TrackedFeatures:
+    """What two trackers of the target (row 0) and the landmarks (rows 1...) found, as the
+    controller's :class:`TrackedFeatures` (copies): a feature counts where both images have it."""
+    return TrackedFeatures(
+        uv_l[0].copy(),
+        uv_r[0].copy(),
+        bool(ok_l[0] and ok_r[0]),
+        uv_l[1:].copy(),
+        uv_r[1:].copy(),
+        (ok_l[1:] & ok_r[1:]).copy(),
+    )
+
+
 def _with_noise(uv: np.ndarray, noise_px: float, rng: np.random.Generator) -> np.ndarray:
     """A copy of ``uv`` with Gaussian pixel noise of ``noise_px`` [px] added."""
     if noise_px <= 0:
@@ -215,15 +228,7 @@ class RenderVision:
             img_l, (uv_l, ok_l) = side(view_l, noise[0], self.left)
             img_r, (uv_r, ok_r) = side(view_r, noise[1], self.right)
         self.images = (img_l, img_r)
-        uv_l, uv_r = self._noisy(uv_l), self._noisy(uv_r)
-        return TrackedFeatures(
-            uv_l[0].copy(),
-            uv_r[0].copy(),
-            bool(ok_l[0] and ok_r[0]),
-            uv_l[1:].copy(),
-            uv_r[1:].copy(),
-            (ok_l[1:] & ok_r[1:]).copy(),
-        )
+        return tracked_features(self._noisy(uv_l), ok_l, self._noisy(uv_r), ok_r)
 
     def close(self) -> None:
         """Stop the second camera's thread (it also ends with the interpreter)."""

@@ -22,7 +22,7 @@ from ...tracker import TrackerConfig
 from ..config import WorldConfig
 from ..kinematic import SimulatedWorld
 from ..robot import ARM_SPECS
-from ..scenario import FIXED, draw_scenario
+from ..scenario import scenario_of
 from ..sensors import GeometricVision
 from .drive import DriveConfig
 from .vision import MujocoRenderVision
@@ -56,9 +56,7 @@ class MujocoRunWorld(SimulatedWorld):
         principal: str = "project",
         tracker: TrackerConfig | None = None,
     ):
-        scenario = FIXED
-        if config.vary_scene:  # the scenario's own stream, the sixth child, as the kinematic world's
-            scenario = draw_scenario(np.random.default_rng(seeds[5]), len(ARM_SPECS[config.arm].q_seed))
+        scenario = scenario_of(config.vary_scene, seeds, len(ARM_SPECS[config.arm].q_seed))
         truth = MujocoWorld(
             config,
             np.random.default_rng(seeds[0]),

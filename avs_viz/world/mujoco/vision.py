@@ -22,7 +22,7 @@ import numpy as np
 
 from ...interface import TrackedFeatures
 from ...tracker import StereoFeatureTracker, TrackerConfig
-from ..sensors import _with_noise
+from ..sensors import _with_noise, tracked_features
 from .render import StereoRenderer
 from .world import MujocoWorld
 
@@ -90,15 +90,8 @@ class MujocoRenderVision:
         gl, gr = self.images = self.render()
         uv_l, ok_l = self.left.track(gl)
         uv_r, ok_r = self.right.track(gr)
-        uv_l, uv_r = _with_noise(uv_l, self.noise_px, self.rng), _with_noise(uv_r, self.noise_px, self.rng)
-        return TrackedFeatures(
-            uv_l[0].copy(),
-            uv_r[0].copy(),
-            bool(ok_l[0] and ok_r[0]),
-            uv_l[1:].copy(),
-            uv_r[1:].copy(),
-            (ok_l[1:] & ok_r[1:]).copy(),
-        )
+        noisy = lambda uv: _with_noise(uv, self.noise_px, self.rng)  # left first, as the kinematic vision
+        return tracked_features(noisy(uv_l), ok_l, noisy(uv_r), ok_r)
 
     def close(self) -> None:
         self.renderer.close()
