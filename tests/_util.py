@@ -1,6 +1,7 @@
 """Small helpers shared by the tests."""
 
 import copy
+import functools
 import socket
 import time
 
@@ -48,3 +49,28 @@ def unbuildable(run):
     out = copy.copy(run)
     object.__setattr__(out, "world", world)
     return out
+
+
+@functools.cache
+def _offscreen_gl_works() -> bool:
+    import subprocess
+    import sys
+
+    code = (
+        "from avs_viz.world.mujoco.gl import use_offscreen_gl; use_offscreen_gl(); import mujoco; "
+        "m = mujoco.MjModel.from_xml_string('<mujoco><worldbody><light/></worldbody></mujoco>'); "
+        "mujoco.Renderer(m, 8, 8).close()"
+    )
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, timeout=60).returncode == 0
+
+
+def skip_without_offscreen_gl() -> None:
+    """Skip the calling test module when MuJoCo cannot render offscreen here (no Mesa EGL:
+    ``apt-get install libegl1 libgl1-mesa-dri``, which ``.ci/run`` does), saying why, as the
+    browser test does without Chromium; a renderer that works runs every test."""
+    import pytest
+
+    if not _offscreen_gl_works():
+        pytest.skip(
+            "MuJoCo cannot render offscreen here: apt-get install libegl1 libgl1-mesa-dri", allow_module_level=True
+        )

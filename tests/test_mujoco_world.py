@@ -15,10 +15,12 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from _util import skip_without_offscreen_gl
 
 import avs_viz.world.mujoco  # noqa: F401  (picks the offscreen GL backend before MuJoCo is imported)
 
 pytest.importorskip("mujoco")
+skip_without_offscreen_gl()
 
 from avs_viz.config import WorldConfig  # noqa: E402
 from avs_viz.tracker import TrackerConfig  # noqa: E402

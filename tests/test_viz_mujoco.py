@@ -15,10 +15,12 @@ from pathlib import Path
 import cv2
 import numpy as np
 import pytest
+from _util import skip_without_offscreen_gl
 
 import avs_viz.world.mujoco  # noqa: F401  (picks the offscreen GL backend before MuJoCo is imported)
 
 mujoco = pytest.importorskip("mujoco")
+skip_without_offscreen_gl()
 
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:

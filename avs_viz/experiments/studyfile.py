@@ -335,8 +335,9 @@ def _expand(study: Study, bad) -> list[Run]:
                     f"{'in the cell ' + where + ': ' if where else ''}{e}",
                     next((k for k in settings if k in str(e)), None),
                 )
+            c0 = canonical(settings)  # the seed is the only key a cell's runs differ by
             for s in study.seeds:
-                c = canonical(dict(settings, seed=s))
+                c = dict(sorted({**c0, "seed": s}.items()))
                 runs.append(Run(run_key(c), cell, c))
     if study.seeds and max(study.seeds) >= 2**63:
         bad("seeds must be below 2**63", "seeds")
