@@ -25,7 +25,6 @@ from ..interface import JointLimits, Observation, StepCheck, TrackedFeatures
 from ..tracker import TrackerConfig
 from .config import WorldConfig
 from .plant import frame_dropped
-from .robot import ARM_SPECS
 from .scenario import scenario_of
 from .sensors import GeometricVision, RenderVision
 from .world import World
@@ -173,7 +172,7 @@ class KinematicWorld(SimulatedWorld):
         camera_thread: bool = False,
         tracker: TrackerConfig | None = None,
     ):
-        scenario = scenario_of(config.vary_scene, seeds, len(ARM_SPECS[config.arm].q_seed))
+        scenario = scenario_of(config.vary_scene, seeds, config.arm)
         truth = World(config, np.random.default_rng(seeds[0]), dt=dt, latency_ticks=latency_ticks, scenario=scenario)
         noise, vision_rng = config.pixel_noise, np.random.default_rng(seeds[1])
         if config.vision == "render":

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .robot import ARM_SPECS
+
 #: the ranges a scenario is drawn from (uniform)
 RANGES = {
     "posture_rad": 0.3,  # each joint of the IK's seed posture: +- this [rad] (the redundant arm starts elsewhere)
@@ -65,7 +67,10 @@ def draw_scenario(rng: np.random.Generator, n_joints: int) -> Scenario:
     return Scenario(posture, phase, direction, ring_scale, ring_rotation, depth_spread, target_offset)
 
 
-def scenario_of(vary_scene: bool, seeds, n_joints: int) -> Scenario:
-    """The run's scenario: :data:`FIXED`, or drawn from the sixth seed child (``seeds[5]`` of
-    ``SeedSequence(seed).spawn(6)``) when ``vary_scene`` is on; the same in every world."""
-    return draw_scenario(np.random.default_rng(seeds[5]), n_joints) if vary_scene else FIXED
+def scenario_of(vary_scene: bool, seeds, arm: str) -> Scenario:
+    """The run's scenario: :data:`FIXED`, or, when ``vary_scene`` is on, drawn for the arm's
+    joints from the sixth seed child (``seeds[5]`` of ``SeedSequence(seed).spawn(6)``); the
+    same in every world. The arm is looked up only then (an unknown one is the world's to refuse)."""
+    if not vary_scene:
+        return FIXED
+    return draw_scenario(np.random.default_rng(seeds[5]), len(ARM_SPECS[arm].q_seed))

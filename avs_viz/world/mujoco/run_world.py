@@ -21,7 +21,6 @@ import numpy as np
 from ...tracker import TrackerConfig
 from ..config import WorldConfig
 from ..kinematic import SimulatedWorld
-from ..robot import ARM_SPECS
 from ..scenario import scenario_of
 from ..sensors import GeometricVision
 from .drive import DriveConfig
@@ -56,7 +55,7 @@ class MujocoRunWorld(SimulatedWorld):
         principal: str = "project",
         tracker: TrackerConfig | None = None,
     ):
-        scenario = scenario_of(config.vary_scene, seeds, len(ARM_SPECS[config.arm].q_seed))
+        scenario = scenario_of(config.vary_scene, seeds, config.arm)
         truth = MujocoWorld(
             config,
             np.random.default_rng(seeds[0]),
