@@ -132,11 +132,23 @@ class RunConfig:
         """A copy with settings changed by field name (``speed_mm_s``, ``gain``) or, in a
         mapping passed as ``**{"controller.gain": 4}``, by path; validated together."""
         kw: dict[str, dict] = {"run": {}, "world": {}, "controller": {}, "tracker": {}}
+        # a preset (``plant="paper"``, ``controller="published"``) sets its settings first;
+        # the other changes given with it override them, as in resolve()
+        presets = {}
         for name, value in changes.items():
-            if name in _NESTED:
+            if name in _NESTED and isinstance(value, type(getattr(self, name))):
+                continue
+            path = entry(name, aliases=name in _NESTED).path
+            if path in PRESETS:
+                vals, _ = _layer({path: value}, "")  # a clear error for an unknown preset
+                presets.update(PRESETS[path](vals[path]))
+        changes = {**presets, **changes}  # applied in this order: a change given with a preset wins
+        for name, value in changes.items():
+            if name in _NESTED and isinstance(value, type(getattr(self, name))):
                 kw["run"][name] = value
                 continue
-            e = entry(name, aliases=False)
+            # ``world="mujoco"`` is the flag's alias of ``world.engine``, as in a study file
+            e = entry(name, aliases=name in _NESTED)
             kw[e.owner][e.name] = value
         nested = {k: replace(getattr(self, k), **kw[k]) if kw[k] else getattr(self, k) for k in _NESTED}
         return replace(self, **nested, **kw["run"])

@@ -4,7 +4,8 @@
     python bench/run.py            # full run, a few minutes
     python bench/run.py --quick    # fewer repeats and shorter runs (CI smoke, < 1 min)
     python bench/run.py --json bench.json
-    python bench/run.py --only stages,sweep   # parts: startup, stages, viser, demo, rtf, sweep, plants, scaling, peer
+    python bench/run.py --only stages,sweep   # parts: startup, stages, viser, demo, rtf, sweep,
+                                              #   plants, mujoco, scaling, peer
     python bench/run.py --only peer --peer-python /work/mvtb-venv/bin/python
 
 Plain Python, ``time.perf_counter`` and no extra service. Every stage is timed on the real
@@ -19,7 +20,9 @@ launches ``python app.py`` from the copy: the seconds to the ready line, to the 
 answering, and to the first live update a websocket client receives (the control loop
 ticking). ``demo`` runs the demo in render vision with the compare arm and no client and
 reads the control thread's own work per tick from its status. ``rtf`` also reports the
-resident memory of headless runs.
+resident memory of headless runs. ``mujoco`` times the whole tick in the MuJoCo world
+(``--world mujoco``; render and geometric vision, and render vision on the paper plant) and
+its demo's control thread; without the ``mujoco`` extra it says how to install it.
 
 Figures are wall-clock medians with the 10th-90th percentile spread. The machine may be
 shared: the load average (and the kernel's CPU pressure, where available) is printed
@@ -71,6 +74,14 @@ GOALS = (
         "demo, paper plant, render vision + compare, control thread per tick <= 20 ms",
         "demo/paper/compare_tick",
         20.0,
+        "ms",
+    ),
+    ("MuJoCo world, whole tick, render vision <= 25 ms", "mujoco/render/tick", 25.0, "ms"),
+    ("MuJoCo world, whole tick, geometric vision <= 3 ms", "mujoco/geometric/tick", 3.0, "ms"),
+    (
+        "MuJoCo demo, render vision + compare, control thread per tick <= 33.3 ms (its 30 Hz period)",
+        "mujoco/demo/compare_tick",
+        1e3 / 30.0,
         "ms",
     ),
 )
@@ -1092,6 +1103,50 @@ def plant_rows(ticks: int, speed_mm_s: float = 900.0, block: int = 10) -> list[R
     return rows
 
 
+# ---------------------------------------------------------------------------- MuJoCo
+MUJOCO_HOWTO = 'pip install -e ".[mujoco]" (and Debian\'s libegl1 libgl1-mesa-dri for render vision)'
+
+
+def mujoco_rows(ticks: int, demo_seconds: float, speed_mm_s: float = 900.0, log=print) -> list[Row]:
+    """The MuJoCo world (``--world mujoco``): the whole tick (command, physics, both renders and
+    the tracking, control) in render and geometric vision on the ideal plant and in render
+    vision on the paper plant, each run past its exploration first; then the demo's control
+    thread in render vision with the compare arm and no client. Without MuJoCo it says how to
+    install it and gives no row."""
+    import importlib.util
+
+    if importlib.util.find_spec("mujoco") is None:
+        log(f"mujoco: MuJoCo is not installed; {MUJOCO_HOWTO}")
+        return []
+    rows = []
+    for key, vision, world in (
+        ("render", "render", {}),
+        ("geometric", "geometric", {}),
+        ("paper/render", "render", {"plant": "paper"}),
+    ):
+        sim = build_sim(vision, speed_mm_s=speed_mm_s, world="mujoco", **world)
+        try:
+            samples = time_calls(lambda _, sim=sim: sim.tick(), [0] * ticks, 1, warmup=5)
+        finally:
+            sim.world.close()
+        mean = float(np.mean(samples))
+        rows.append(
+            make_row(
+                f"mujoco/{key}/tick",
+                f"MuJoCo world, whole tick, {vision} vision" + (", paper plant" if world else ""),
+                samples,
+                1.0,
+                note=f"mean {1e3 * mean:.2f} ms, real-time factor {sim.dt / mean:.2f}",
+            )
+        )
+    from avs_viz.config import RunConfig
+
+    rows += _demo_rows(RunConfig(duration=20.0).with_(vision="render", world="mujoco"), demo_seconds, "mujoco/demo")
+    for r in rows[-4:]:
+        r.stage = r.stage.replace("control thread", "MuJoCo: control thread", 1)
+    return rows
+
+
 # ---------------------------------------------------------------------------- scaling
 def scaling_rows(landmarks: tuple, sizes: tuple, ticks: int, visions=("geometric", "render")) -> list[Row]:
     """Tick time against the number of landmarks and the image size."""
@@ -1184,6 +1239,7 @@ class Settings:
     plant_ticks: int = 300  # render ticks timed per plant factor
     peer_steps: int = 3000  # the peer's timed steps per round
     peer_rounds: int = 2  # alternations of the peer's and our timing
+    mujoco_ticks: int = 150  # MuJoCo-world ticks timed per vision
 
     @classmethod
     def make(cls, quick: bool) -> Settings:
@@ -1206,6 +1262,7 @@ class Settings:
                 plant_ticks=20,
                 peer_steps=500,
                 peer_rounds=1,
+                mujoco_ticks=15,
             )
         return cls(
             False,
@@ -1227,7 +1284,7 @@ class Settings:
 
 def run_all(
     settings: Settings,
-    parts=("startup", "stages", "viser", "demo", "rtf", "sweep", "plants", "scaling", "peer"),
+    parts=("startup", "stages", "viser", "demo", "rtf", "sweep", "plants", "mujoco", "scaling", "peer"),
     log=print,
     peer: str | None = None,
 ) -> dict:
@@ -1270,6 +1327,9 @@ def run_all(
     if "plants" in parts:
         log(f"render tick on each plant factor ({s.plant_ticks} ticks each) ...")
         rows += plant_rows(s.plant_ticks)
+    if "mujoco" in parts:
+        log(f"the MuJoCo world: ticks ({s.mujoco_ticks} each) and the demo's control thread ...")
+        rows += mujoco_rows(s.mujoco_ticks, s.demo_seconds, log=log)
     if "scaling" in parts:
         log("scaling with landmarks and image size ...")
         rows += scaling_rows(s.scale_landmarks, s.scale_sizes, s.scale_ticks)
@@ -1375,7 +1435,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--json", type=Path, metavar="FILE", help="also write the report as JSON")
     p.add_argument(
         "--only",
-        default="startup,stages,viser,demo,rtf,sweep,plants,scaling,peer",
+        default="startup,stages,viser,demo,rtf,sweep,plants,mujoco,scaling,peer",
         help="comma-separated parts to run (default: %(default)s)",
     )
     p.add_argument(

@@ -228,3 +228,15 @@ def test_a_default_that_overrides_a_scene_or_a_preset_is_part_of_the_key():
     assert canonical({"mode": "extended"}) == {"seed": 0}  # a default over nothing is no setting
     study = ex.load_study(ROOT / "assets" / "studies" / "published-ablation.toml")
     assert len(study.unique_runs()) == len(study.runs)  # every variant is a run of its own
+
+
+def test_with_takes_the_flags_aliases_and_applies_a_preset_as_resolve_does():
+    base = RunConfig()
+    # the flag's alias of world.engine, as a study file writes it
+    assert base.with_(world="mujoco").world.engine == "mujoco"
+    # a preset sets its settings (not only its label); a change given with it wins
+    for layers in ({"controller.preset": "published"}, {"world.plant": "paper", "world.exposure_s": 0.0}):
+        assert base.with_(**layers) == resolve(layers)
+    assert base.with_(controller="published", damping=0.01).controller.damping == 0.01
+    with pytest.raises(ConfigError, match="preset"):
+        base.with_(controller="nonesuch")
