@@ -507,3 +507,62 @@ def test_the_readmes_mujoco_figures_are_the_committed_table():
     ):
         assert words in text and agrees(re.search(r"(\d+\.\d+)x", words).group(1), value), (words, value)
     assert "no run lost in either" in text
+
+
+def _paired(a: str, b: str, ctrl: str, speed: float) -> tuple[float, float, float]:
+    """Table 1 folder ``a``'s mean error minus ``b``'s for one controller and speed, paired by
+    seed: the mean over seeds and its 95 % t interval."""
+    from avs_viz.experiments.stats import interval
+
+    def by_seed(name):
+        runs = json.loads((DOCS / name / "table1.json").read_text())["runs"]
+        return {r["seed"]: r["mean_error_px"] for r in runs if r["controller"] == ctrl and r["speed_mm_s"] == speed}
+
+    x, y = by_seed(a), by_seed(b)
+    assert sorted(x) == sorted(y) == [0, 1, 2], (a, b, ctrl, speed)
+    return interval([x[s] - y[s] for s in x])
+
+
+def test_mujoco_md_where_the_worlds_disagree_is_the_committed_runs():
+    """docs/mujoco.md, "Table 1 in MuJoCo": the paired MuJoCo-minus-ours table, the lag study's
+    figures and the leads, from the committed tables and docs/studies/mujoco_gap."""
+    path = DOCS / "mujoco.md"
+    table = table_after(path, "Paired by seed, MuJoCo's mean error minus our")
+    ctrls = {"conventional": "conventional", "extended, projective, 12": "projective12"}
+    ctrls["dynamic Broyden"] = "dynamic-broyden"
+    cols = (("table1_mujoco", "table1", 300.0), ("table1_mujoco", "table1", 1200.0))
+    cols += (("table1_mujoco_geometric", "table1_geometric", 1200.0),)
+    assert [row[0] for row in table[1:]] == list(ctrls)
+    for row in table[1:]:
+        for cell, (a, b, speed) in zip(row[1:], cols):
+            m, lo, hi = _paired(a, b, ctrls[row[0]], speed)
+            assert lo > 0, (row[0], a, speed)  # "every interval excludes zero"
+            assert_numbers(cell, (m, lo, hi), f"{row[0]} {a} {speed}")
+    text = " ".join(path.read_text().split())
+    cell = defaultdict(list)
+    for r in read_rows(DOCS / "studies" / "mujoco_gap").values():
+        c = r["config"]
+        cell[(c["controller.mode"], r["speed_mm_s"], c["world.servo_tau_s"])].append(r["mean_error_px"])
+    conv0, conv1, ext0, ext1 = (
+        np.mean(cell[(m, 1200.0, lag)]) for m in ("conventional", "extended") for lag in (0.0, 0.0072)
+    )
+    mj = json.loads((DOCS / "table1_mujoco" / "table1.json").read_text())["table"]
+    kin = json.loads((DOCS / "table1" / "table1.json").read_text())["table"]
+    mj_c, mj_e = (mj[k]["rows"]["1200"]["mean"] for k in ("conventional", "projective12"))
+    kin_c, kin_e = (kin[k]["rows"]["1200"]["mean"] for k in ("conventional", "projective12"))
+    # with no lag the study's cells are Table 1's (render reruns here differ by < 2e-4 px)
+    assert conv0 == pytest.approx(kin_c, abs=1e-3) and ext0 == pytest.approx(kin_e, abs=1e-3)
+    quotes = {
+        f"conventional {conv0:.2f} -> {conv1:.2f} px": None,
+        f"extended {ext0:.2f} -> {ext1:.2f} px at 1200 mm/s": None,
+        f"the ratio {ext0 / conv0:.2f}x -> {ext1 / conv1:.2f}x (MuJoCo {mj_e / mj_c:.2f}x)": None,
+        f"conventional +{conv1 - conv0:.2f} of +{mj_c - kin_c:.2f} px": None,
+        f"extended +{ext1 - ext0:.2f} of +{mj_e - kin_e:.2f}": None,
+        f"({kin_c - kin_e:.2f} px ours, {mj_c - mj_e:.2f} px MuJoCo's)": None,
+    }
+    for words in quotes:
+        assert words in text, words
+    # "about half" of the extra error and of the ratio's rise
+    for share in ((conv1 - conv0) / (mj_c - kin_c), (ext1 - ext0) / (mj_e - kin_e)):
+        assert 0.35 < share < 0.65
+    assert 0.35 < (ext1 / conv1 - ext0 / conv0) / (mj_e / mj_c - kin_e / kin_c) < 0.65
