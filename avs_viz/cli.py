@@ -193,6 +193,11 @@ def build_parser() -> argparse.ArgumentParser:
     d.add_argument("--port", type=_number(int), default=8080, help="port (default %(default)s)")
     d.add_argument("--light", action="store_true", help="light scene (collision meshes, no shadows) for software WebGL")
     d.add_argument(
+        "--keep-pace",
+        action="store_true",
+        help="when the loop falls behind real time, refresh the camera images less often first (down to 1 Hz)",
+    )
+    d.add_argument(
         "--compare",
         nargs="?",
         const=True,
@@ -309,7 +314,9 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         from .viz.app import serve
 
-        return serve(run, host=args.host, port=args.port, light=args.light, compare=args.compare)
+        return serve(
+            run, host=args.host, port=args.port, light=args.light, compare=args.compare, keep_pace=args.keep_pace
+        )
     except AVSError as e:
         return _fail(str(e))
     except KeyboardInterrupt:

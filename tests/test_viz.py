@@ -551,3 +551,38 @@ def test_a_loop_behind_real_time_says_its_pace_and_plots_simulated_time():
     h = np.asarray(loop.history)
     np.testing.assert_allclose(np.diff(h[:, 0]), loop.dt, rtol=1e-9)  # the plots' x: simulated seconds
     assert pace_text(1.0) == pace_text(None) == "" and "0.53x real time" in pace_text(0.53)
+
+
+def test_keep_pace_drops_the_images_rate_first_when_behind_real_time():
+    """With ``keep_pace`` a loop behind real time refreshes its camera images at IMAGE_HZ
+    times its pace (and says so); without it, at IMAGE_HZ whatever the pace."""
+    from avs_viz.viz.loop import IMAGE_HZ, ControlLoop
+
+    refreshes = {}
+    for keep in (False, True):
+        loop = ControlLoop(_run(), keep_pace=keep).start(thread=False)
+        sim_tick, n = loop.sim.tick, [0]
+
+        def tick(sim_tick=sim_tick, dt=loop.dt):
+            t_end = time.perf_counter() + 2.0 * dt  # each tick takes two periods
+            out = sim_tick()
+            time.sleep(max(t_end - time.perf_counter(), 0.0))
+            return out
+
+        def images(n=n):
+            n[0] += 1
+
+        loop.sim.tick, loop._view_images = tick, images
+        try:
+            loop.run(num_steps=30)
+            pace = loop.stats()["pace"]
+            assert 0.05 < pace < 0.9, pace  # about 0.5 (slower under load)
+            if keep:
+                assert loop.image_hz() == pytest.approx(IMAGE_HZ * pace)
+                assert f"images at {IMAGE_HZ * pace:.1f} Hz to keep pace" in loop.status_lines()
+            else:
+                assert loop.image_hz() == IMAGE_HZ and "to keep pace" not in loop.status_lines()
+            refreshes[keep] = n[0]
+        finally:
+            loop.close()
+    assert refreshes[True] < 0.8 * refreshes[False], refreshes

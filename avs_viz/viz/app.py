@@ -112,6 +112,8 @@ class DemoApp(ControlLoop):
         light: light scene for software WebGL (collision meshes, no shadows).
         compare: start with the second, translucent arm: ``True`` for the other mode, or a
             mode name (``None``/``False``: off).
+        keep_pace: behind real time, refresh the camera images less often first
+            (:meth:`ControlLoop.image_hz`).
 
     ``start()`` builds everything and starts the loop (running); ``stop()`` ends both.
     """
@@ -124,8 +126,9 @@ class DemoApp(ControlLoop):
         light: bool = False,
         compare: bool | str | None = None,
         compare_in_process: bool = False,
+        keep_pace: bool = False,
     ):
-        super().__init__(run, compare=compare, compare_in_process=compare_in_process)
+        super().__init__(run, compare=compare, compare_in_process=compare_in_process, keep_pace=keep_pace)
         self.host, self._req_port, self.light = host, int(port), bool(light)
         self.server: viser.ViserServer | None = None
         self.port: int | None = None
@@ -296,12 +299,18 @@ class DemoApp(ControlLoop):
 
 
 def serve(
-    run: RunConfig, host: str = "127.0.0.1", port: int = 8080, light: bool = False, compare: bool | str | None = None
+    run: RunConfig,
+    host: str = "127.0.0.1",
+    port: int = 8080,
+    light: bool = False,
+    compare: bool | str | None = None,
+    keep_pace: bool = False,
 ) -> int:
     """Start the live demo, print its URL and block until Ctrl-C; returns the exit code (0).
 
-    ``compare``: start with the second arm (``True``: the other mode; or a mode name)."""
-    app = DemoApp(run, host=host, port=port, light=light, compare=compare)
+    ``compare``: start with the second arm (``True``: the other mode; or a mode name);
+    ``keep_pace``: behind real time, the camera images refresh less often first."""
+    app = DemoApp(run, host=host, port=port, light=light, compare=compare, keep_pace=keep_pace)
     app.start()
     if threading.current_thread() is threading.main_thread():
         # SIGTERM (and SIGINT where a background launch ignores it) stop cleanly, like Ctrl-C

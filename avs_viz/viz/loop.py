@@ -46,6 +46,7 @@ from .widgets import WIDGETS, Widget
 PLOT_WINDOW_S = 20.0  # [s] history shown in the plots
 TRAIL_S = 2.0  # [s] length of the target's trail
 IMAGE_HZ = 10.0  # camera images (GUI and frustums)
+MIN_IMAGE_HZ = 1.0  # the least the images drop to with keep_pace
 PLOT_HZ = 4.0
 STATUS_HZ = 4.0
 NOTICE_S = 8.0  # [s] a notice stays this long in the status line
@@ -134,8 +135,15 @@ class ControlLoop:
     what the control thread runs.
     """
 
-    def __init__(self, run: RunConfig, compare: bool | str | None = None, compare_in_process: bool = False):
+    def __init__(
+        self,
+        run: RunConfig,
+        compare: bool | str | None = None,
+        compare_in_process: bool = False,
+        keep_pace: bool = False,
+    ):
         self.initial_run = run
+        self.keep_pace = bool(keep_pace)
         self.compare_in_process = bool(compare_in_process)
         self._compare_initial = compare_mode_of(run.controller.mode, compare)
         self.dt = float(run.controller.dt)
@@ -427,7 +435,7 @@ class ControlLoop:
         self._view_tick()
         t2 = perf()
         if t2 >= self._next_image:
-            self._next_image = t2 + 1.0 / IMAGE_HZ
+            self._next_image = t2 + 1.0 / self.image_hz()
             self._view_images()
         t3 = perf()
         self.ticks_total += 1
@@ -447,6 +455,16 @@ class ControlLoop:
                 mean_image_ms=float(ms[2]),
                 mean_tick_ms=float(ms[3]),
             )
+
+    def image_hz(self) -> float:
+        """The camera images' refresh rate: :data:`IMAGE_HZ`; with ``keep_pace`` and the loop
+        behind real time, ``IMAGE_HZ`` times its pace (not below :data:`MIN_IMAGE_HZ`), so the
+        images give up their time to the simulations first. It only helps as far as the images
+        are what costs the time: a simulation slower than its period stays behind."""
+        pace = self._stats.get("pace")
+        if not self.keep_pace or pace is None or not 0.0 < pace < BEHIND_PACE:
+            return IMAGE_HZ
+        return max(MIN_IMAGE_HZ, IMAGE_HZ * pace)
 
     def _record(self, rec, rec2) -> None:
         self.last_rec, self.last_rec2 = rec, rec2
@@ -673,6 +691,7 @@ class ControlLoop:
             f"loop {st['rate_hz']:.1f} Hz · {st['mean_tick_ms']:.1f} ms/tick (sim {st['mean_sim_ms']:.1f}, "
             f"scene {st['mean_scene_ms']:.1f}, images {st['mean_image_ms']:.1f}) · t = {self.sim.world.t:.1f} s"
             + pace_text(st.get("pace"))
+            + (f" (images at {self.image_hz():.1f} Hz to keep pace)" if self.image_hz() < IMAGE_HZ else "")
             + (
                 f" · drawn on their threads: scene {st['scene_draw_ms']:.1f}, images {st['image_draw_ms']:.1f} ms"
                 if "scene_draw_ms" in st and "image_draw_ms" in st
