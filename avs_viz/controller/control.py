@@ -67,6 +67,7 @@ class AVSController:
         self.n = len(limits.lower)
         self.m = 4
         self.image_size = image_size
+        self._x_od_for: tuple | None = None  # (config.x_od, image_size) that _x_od is for
         self.rectifier: StereoRectifier | None = None
         self.estimator: JacobianEstimator | None = None
         self.filter = make_target_filter(self.m, config)
@@ -83,11 +84,18 @@ class AVSController:
     # ------------------------------------------------------------------ set-up
     @property
     def x_od(self) -> np.ndarray:
-        """The desired feature ``[x1, y1, x2, y2]`` [px]: ``config.x_od``, else the image centres."""
-        if self.config.x_od is not None:
-            return np.asarray(self.config.x_od, dtype=float)
-        w, h = self.image_size
-        return np.array([w / 2.0, h / 2.0, w / 2.0, h / 2.0])
+        """The desired feature ``[x1, y1, x2, y2]`` [px]: ``config.x_od``, else the image centres
+        (read-only; kept while the settings and the image size stay)."""
+        key = (self.config.x_od, self.image_size)
+        if self._x_od_for != key:
+            if self.config.x_od is not None:
+                x_od = np.array(self.config.x_od, dtype=float)
+            else:
+                w, h = self.image_size
+                x_od = np.array([w / 2.0, h / 2.0, w / 2.0, h / 2.0])
+            x_od.setflags(write=False)
+            self._x_od_for, self._x_od = key, x_od
+        return self._x_od
 
     def calibrate(self, pts_left: np.ndarray, pts_right: np.ndarray, max_residual_px: float = 3.0) -> StereoRectifier:
         """Rectification from >= 8 marks seen by both cameras (paper Sec. 2.3); any time before
@@ -130,6 +138,7 @@ class AVSController:
         self.exploration = Exploration(self.n, self.m, self.config)
         self._modes: dict[str, Mode] = {}  # each mode used since the start, with its state
         self._prev: Observation | None = None
+        self._prev_seen = False  # was the target seen (tracked, finite) in _prev?
         self._pending: deque[np.ndarray] = deque(maxlen=max(self.config.latency_ticks, 1))
         for _ in range(self.config.latency_ticks):
             self._pending.append(np.zeros(self.n))
@@ -224,16 +233,17 @@ class AVSController:
             self.landmarks = LandmarkQualifier(len(obs.landmarks_ok))
         if self.config.drive_id:
             self.drive.observe(obs.theta, obs.t)
+        seen = obs.target_ok and all_finite(obs.x_o)  # once per observation: next tick's prev too
         if self.phase == "explore":
             u = self._explore(obs)
         else:
-            u = self._track(obs)
+            u = self._track(obs, seen)
         self.status.u_raw = np.array(u, dtype=float)
         u = self._guard(obs.theta, u)
         if self.config.latency_ticks > 0:
             self._pending.append(u.copy())
         self.drive.commanded(u)
-        self._prev = obs
+        self._prev, self._prev_seen = obs, seen
         self.status.u = u.copy()
         return u
 
@@ -288,9 +298,9 @@ class AVSController:
         """Exploration cycles planned so far."""
         return self.exploration.cycles
 
-    def _track(self, obs: Observation) -> np.ndarray:
-        """A tracking tick: the mode learns from the step and says what to feed forward, and
-        eq. 29 (:func:`.law.servo_command`) commands."""
+    def _track(self, obs: Observation, seen: bool) -> np.ndarray:
+        """A tracking tick (``seen``: the target tracked, its feature finite): the mode learns
+        from the step and says what to feed forward, and eq. 29 (:func:`.law.servo_command`) commands."""
         c = self.config
         prev = self._prev
         est = self.estimator
@@ -301,13 +311,13 @@ class AVSController:
         status.notice = ""
         mode = self.mode
         mode.begin_tick()
-        if not obs.target_ok or not all_finite(x_o):
+        if not seen:
             # lost: decay to a stop, freeze the estimate, forget the target's motion
             status.notice = "target lost: slowing to a stop, Jacobian frozen; searching"
             self.filter.reset()
             mode.target_lost()
             return 0.5 * self.status.u
-        if prev is not None and prev.target_ok and all_finite(prev.x_o):
+        if self._prev_seen:
             mode.learn(prev, obs)
         v_ro, a_ro = mode.feed_forward()
         ahead = self.drive.ahead() if c.drive_id else None

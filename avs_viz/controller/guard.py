@@ -72,10 +72,12 @@ class Guard:
         clipped = scale > 1.0
         if clipped:
             u = u / scale
-        stop = ((theta >= hi) & (u > 0)) | ((theta <= lo) & (u < 0))
-        if stop.any():
-            u = np.where(stop, 0.0, u)
-            clipped = True
+        above, below = theta >= hi, theta <= lo
+        if (above | below).any():  # a joint within its margin: stop it if driven further in
+            stop = (above & (u > 0)) | (below & (u < 0))
+            if stop.any():
+                u = np.where(stop, 0.0, u)
+                clipped = True
         return GuardResult(u, int(clipped))
 
     def _clamp(self, theta: np.ndarray, u: np.ndarray) -> GuardResult:

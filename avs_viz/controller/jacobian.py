@@ -54,10 +54,11 @@ class JacobianEstimator:
         be finite leave the state as it was.
         """
         dtheta, dx = self._checked(dtheta, dx)
+        dd = float(dtheta @ dtheta)  # |dtheta|^2: not finite when dtheta is not (or beyond ~1e154 rad)
         if (
             self.frozen
-            or not all_finite(dtheta, dx)
-            or math.sqrt(dtheta @ dtheta) < self.min_step
+            or not (math.isfinite(dd) and all_finite(dx))
+            or math.sqrt(dd) < self.min_step
             or not self._update(dtheta, dx)
         ):
             self.n_skipped += 1

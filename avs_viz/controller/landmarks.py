@@ -44,6 +44,7 @@ class Qualification:
             ``None`` when there were too few landmarks or the fit failed.
         kept: (L,) the landmarks the final fit used (``None`` without a fit).
         residual_px: RMS over the kept landmarks of their fit residual [rectified px].
+        n_kept: how many landmarks the final fit used (0 without a fit).
     """
 
     model: str
@@ -51,10 +52,7 @@ class Qualification:
     target_pred: np.ndarray | None = None
     kept: np.ndarray | None = None
     residual_px: float = float("nan")
-
-    @property
-    def n_kept(self) -> int:
-        return 0 if self.kept is None else int(self.kept.sum())
+    n_kept: int = 0  # the landmarks ``kept`` holds
 
     @property
     def too_few(self) -> bool:
@@ -86,9 +84,21 @@ class LandmarkQualifier:
     def __init__(self, n_landmarks: int):
         self.n = n_landmarks
         self.rejected = np.zeros(n_landmarks, dtype=bool)  # (L,) not stationary, for good
-        self.resid_avg = np.zeros((n_landmarks, 3))  # (L, 3) running mean residual [rectified px]
-        self.resid_ms = np.zeros(n_landmarks)  # (L,) running mean square residual norm [rectified px^2]
+        #: (L, 4) each landmark's running mean residual (x, y, d) [rectified px] and running mean
+        #: square residual norm [rectified px^2]: one state, updated in one operation a tick
+        self.resid = np.zeros((n_landmarks, 4))
         self.recent: deque[int] = deque(maxlen=self.DRIFT_WINDOW)  # the last judgements' drifters (-1: none)
+        self._all = np.arange(n_landmarks)  # (L,) the landmarks' indices
+
+    @property
+    def resid_avg(self) -> np.ndarray:
+        """(L, 3) running mean residual [rectified px] (a view of :attr:`resid`)."""
+        return self.resid[:, :3]
+
+    @property
+    def resid_ms(self) -> np.ndarray:
+        """(L,) running mean square residual norm [rectified px^2] (a view of :attr:`resid`)."""
+        return self.resid[:, 3]
 
     @property
     def n_rejected(self) -> int:
@@ -108,64 +118,75 @@ class LandmarkQualifier:
         rows = ok_prev & ok_obs
         rows[:-1] &= ~self.rejected
         rows[-1] = True
-        rows = np.flatnonzero(rows)  # the usable landmarks, then the target
-        idx = rows[:-1]  # (n,)
-        n = len(idx)
+        if rows.all():  # every landmark usable (the common tick): views, no gathers
+            sel, idx = slice(None), self._all
+            p0, q1 = q_prev, q_obs[:-1]
+        else:
+            rows = np.flatnonzero(rows)  # the usable landmarks, then the target
+            sel = idx = rows[:-1]  # (n,)
+            p0, q1 = q_prev[rows], q_obs[idx]  # (n + 1, 3) landmarks at k, target last; (n, 3) at k+1
+        n = len(q1)
         cls = TRANSITION_MODELS[model]
         if n < cls.min_landmarks:
             cls = TRANSITION_MODELS["paper"]
         min_lm = cls.min_landmarks
         if n < min_lm:
             return Qualification(cls.name, n)
-        p0 = q_prev[rows]  # (n + 1, 3): landmarks at k, target last
-        q0, q1 = p0[:-1], q_obs[idx]  # (n, 3) each
+        q0 = p0[:-1]
         kept = np.ones(n, dtype=bool)
         n_kept = n
         try:
-            pred, signed, res = _fit_rows(cls, q0, q1, p0, None)
+            pred, err = _fit_rows(cls, q0, q1, p0, None)
+            res = np.sqrt(err[:, 3])
             while n_kept > min_lm:
                 # 4 sigma, sigma from the median residual norm (1.54 sigma for 3-D Gaussian residuals)
-                gate = max(gate_px, 4.0 / 1.54 * statistics.median(res[kept].tolist()))
+                gate = max(gate_px, 4.0 / 1.54 * statistics.median((res if n_kept == n else res[kept]).tolist()))
                 worst = _first_max(res, kept, n_kept)
                 if res[worst] <= gate:
                     break
                 kept[worst] = False
                 n_kept -= 1
-                pred, signed, res = _fit_rows(cls, q0, q1, p0, kept)
+                pred, err = _fit_rows(cls, q0, q1, p0, kept)
+                res = np.sqrt(err[:, 3])
         except (TransitionFitError, np.linalg.LinAlgError):
             return Qualification(cls.name, n)
-        # a drifter's running mean residual stands out: judge the worst suspect by a fit without it
-        avg = (1 - self.DRIFT_ALPHA) * self.resid_avg[idx] + self.DRIFT_ALPHA * signed  # (n, 3)
-        self.resid_avg[idx] = avg
+        # a drifter's running mean residual stands out: judge the worst suspect by a fit without it.
+        # Its residual keeps its direction: its running mean stands out from what its own running
+        # mean square would leave of white noise (|mean|^2 ~ alpha/(2 - alpha) ms), not just from
+        # zero (under pixel noise every landmark's mean is of the noise's size)
+        a = self.DRIFT_ALPHA
+        state = (1 - a) * self.resid[sel] + a * err  # (n, 4): running mean residual, mean square
+        self.resid[sel] = state
+        avg = state[:, :3]
         norms = np.sqrt((avg * avg).sum(axis=1))  # (n,)
         drifter = -1
         worst = _first_max(norms, kept, n_kept)
-        # a suspect's residual keeps its direction: its running mean stands out from what its
-        # own running mean square would leave of white noise (|mean|^2 ~ alpha/(2 - alpha) ms),
-        # not just from zero (under pixel noise every landmark's mean is of the noise's size)
-        a = self.DRIFT_ALPHA
-        ms = (1 - a) * self.resid_ms[idx] + a * (signed * signed).sum(axis=1)  # (n,)
-        self.resid_ms[idx] = ms
-        suspect2 = max(self.DRIFT_FLOOR_PX**2, self.SUSPECT_RATIO**2 * a / (2 - a) * float(ms[worst]))
+        suspect2 = max(self.DRIFT_FLOOR_PX**2, self.SUSPECT_RATIO**2 * a / (2 - a) * float(state[worst, 3]))
         if float(norms[worst]) ** 2 > suspect2 and n_kept > min_lm + 1:
             without = kept.copy()
             without[worst] = False
             try:
-                pred2, _, r2 = _fit_rows(cls, q0, q1, p0, without)
+                pred2, err2 = _fit_rows(cls, q0, q1, p0, without)
             except (TransitionFitError, np.linalg.LinAlgError):
                 pass
             else:
+                r2 = np.sqrt(err2[:, 3])
                 if r2[worst] > max(self.DRIFT_FLOOR_PX, self.DRIFT_RATIO * statistics.median(r2[without].tolist())):
                     drifter = int(idx[worst])
                     kept, pred, res = without, pred2, r2
+                    n_kept -= 1
         target_pred = pred[-1]
         if not math.isfinite(sum(target_pred.tolist())):
             return Qualification(cls.name, n)
         self.note_drifter(drifter)
-        kept_all = np.zeros(self.n, dtype=bool)
-        kept_all[idx[kept]] = True
-        r = res[kept].tolist()
-        return Qualification(cls.name, n, target_pred, kept_all, math.sqrt(math.fsum(x * x for x in r) / len(r)))
+        if n_kept == self.n:
+            kept_all = kept
+        else:
+            kept_all = np.zeros(self.n, dtype=bool)
+            kept_all[idx[kept]] = True
+        r = (res if n_kept == n else res[kept]).tolist()
+        rms = math.sqrt(math.fsum(x * x for x in r) / len(r))
+        return Qualification(cls.name, n, target_pred, kept_all, rms, n_kept)
 
     def note_drifter(self, drifter: int) -> None:
         """Record this tick's drift judgement (``-1``: none); reject a landmark judged
@@ -173,13 +194,14 @@ class LandmarkQualifier:
         give up more than a quarter of the landmarks (at least one may go)."""
         recent = self.recent
         recent.append(drifter)
+        if max(recent) < 0:  # no judgement of drift within the window: nothing to count
+            return
         struck = [i for i in recent if i >= 0]
         newly = [i for i in set(struck) if struck.count(i) >= self.DRIFT_STRIKES and not self.rejected[i]]
         if newly and self.n_rejected + len(newly) <= max(1, self.n // 4):
             self.rejected[newly] = True
             # the others' running residuals were measured against fits the drifter dragged
-            self.resid_avg[:] = 0.0
-            self.resid_ms[:] = 0.0
+            self.resid[:] = 0.0
             recent.clear()
 
 
@@ -192,10 +214,12 @@ def _first_max(values: np.ndarray, mask: np.ndarray, n_kept: int) -> int:
 
 def _fit_rows(
     cls: type[TransitionModel], q0: np.ndarray, q1: np.ndarray, p0: np.ndarray, rows: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[np.ndarray, np.ndarray]:
     """``cls`` fitted to the landmarks ``rows`` (a mask over ``q0``, ``None``: all of them):
-    the prediction of every row of ``p0`` (n + 1, 3), the landmarks' signed residuals (n, 3)
-    and their norms (n,)."""
+    the prediction of every row of ``p0`` (n + 1, 3) and the landmarks' signed residuals with
+    their squared norms, (n, 4)."""
     pred = (cls.fit(q0, q1) if rows is None else cls.fit(q0[rows], q1[rows])).apply(p0)
-    signed = pred[:-1] - q1
-    return pred, signed, np.sqrt((signed * signed).sum(axis=1))
+    err = np.empty((len(q1), 4))
+    signed = np.subtract(pred[:-1], q1, out=err[:, :3])
+    err[:, 3] = (signed * signed).sum(axis=1)
+    return pred, err

@@ -47,7 +47,9 @@ def fir_remaining(b: np.ndarray) -> np.ndarray:
     """``R_l = sum_{i > l} b_i`` for ``l = 1..M``, (M,): the share of a command's response still to come
     ``l`` ticks after it was issued (``b_i`` the response in tick ``i``, ``b[0] = b_1``)."""
     b = np.asarray(b, dtype=float)
-    return np.concatenate([np.cumsum(b[::-1])[::-1][1:], [0.0]])
+    R = np.zeros(len(b))
+    np.cumsum(b[:0:-1], out=R[-2::-1])  # summed from the tail: R_{M-1} = b_M, R_{M-2} = b_M + b_{M-1}, ...
+    return R
 
 
 def fir_mean_delay(b: np.ndarray, dt: float) -> float:

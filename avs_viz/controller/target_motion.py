@@ -301,6 +301,9 @@ class IMMTargetFilter(_Kinematics):
         self._HF = self.F[:, None, 0]  # (2, 1, 3): H F per model
         self._Q00 = self.Q[:, 0, 0, None]  # (2, 1): H Q H^T per model
         self.Pi = np.array([[1 - p_switch, p_switch], [p_switch, 1 - p_switch]])
+        self._Pi3 = self.Pi[:, :, None]  # (i, j, 1)
+        self._FTx = self._FT[:, 0]  # (2, 3, 3): x F^T for states (2, m, 3)
+        self._gate2 = gate**2
         self.beta = beta
         self.reset()
 
@@ -318,8 +321,7 @@ class IMMTargetFilter(_Kinematics):
         :math:`\\sum_j \\mu_j (P_{j,vv} + (v_j - v)^2)`; infinite until two measurements are in."""
         if self.n < 2:
             return np.full(self.m, np.inf)
-        v = self._x[:, 1]
-        return (self.mu * (self._Pj[..., 1, 1] + (self._xj[..., 1] - v) ** 2)).sum(0)
+        return self._v_var  # computed with the state, once per update
 
     def reset(self) -> None:
         """Forget the target's motion: no velocity or acceleration, wide covariances, both models alike."""
@@ -360,7 +362,7 @@ class IMMTargetFilter(_Kinematics):
             FPF = ((Pj @ hf[..., None])[..., 0] * hf).sum(-1)  # (2, m): H F P F^T H^T
             S_own = FPF + self._Q00 + R
             y_own = s - x_own  # (2, m)
-            surprise = (y_own * y_own / S_own).min(0) > self.gate**2  # (m,)
+            surprise = (y_own * y_own / S_own).min(0) > self._gate2  # (m,)
             if surprise.any():
                 # a surprise the tick before, the same way, confirms a step of velocity; so does a
                 # first one no faster than a reversal of the recent speed (plus a difference's
@@ -380,12 +382,12 @@ class IMMTargetFilter(_Kinematics):
                 self._surprise = np.zeros(self.m)
         # mixing: w[i, j] = mu_{i|j}, (2, 2, m)
         c = self.Pi.T @ mu  # (2, m): c_j
-        w = self.Pi[:, :, None] * (mu[:, None] / c)  # (i, j, m)
+        w = self._Pi3 * (mu[:, None] / c)  # (i, j, m)
         x0 = (w[..., None] * xj[:, None]).sum(0)  # (2, m, 3)
         d = xj[:, None] - x0  # (i, j, m, 3)
         P0 = (w[..., None, None] * (Pj[:, None] + d[..., :, None] * d[..., None, :])).sum(0)  # (2, m, 3, 3)
         # each model's Kalman step
-        x = x0 @ self._FT[:, 0]  # (2, m, 3): F x0
+        x = x0 @ self._FTx  # (2, m, 3): F x0
         P = self._F @ P0 @ self._FT + self._Q  # (2, m, 3, 3)
         y = s - x[..., 0]  # (2, m)
         HPH = P[..., 0, 0]
@@ -412,8 +414,10 @@ class IMMTargetFilter(_Kinematics):
             P[:, restart] = Pr
             mu[:, restart] = np.array([[0.99], [0.01]])
         self._xj, self._Pj, self._s = x, P, s
-        self._x = (mu[..., None] * x).sum(0)
-        self._v_peak = np.maximum(np.abs(self._x[:, 1]), self.PEAK_DECAY * self._v_peak)
+        self._x = x_hat = (mu[..., None] * x).sum(0)  # (m, 3)
+        v = x_hat[:, 1]
+        self._v_peak = np.maximum(np.abs(v), self.PEAK_DECAY * self._v_peak)
+        self._v_var = (mu * (P[..., 1, 1] + (x[..., 1] - v) ** 2)).sum(0)  # velocity_variance
         self.n += 1
         return self.velocity
 

@@ -42,6 +42,10 @@ class ExtendedMode(Mode):
         self.fallback = False  # the last fit used the paper's model in place of the configured one
         #: ``(obs, q, ok, rectifier)``: the last observation rectified, kept for the next tick's ``prev``
         self.rect_cache: tuple | None = None
+        #: the filter's velocity variance that :meth:`v_ff` last weighed, and its result (a
+        #: tick's feed-forward is the next tick's gate's expectation, on the same filter state)
+        self._v_ff_of: np.ndarray | None = None
+        self._v_ff: np.ndarray | None = None
 
     # ------------------------------------------------------------------ one tick
     def learn(self, prev: Observation, obs: Observation) -> None:
@@ -96,13 +100,16 @@ class ExtendedMode(Mode):
         Wiener weight of a signal of power :math:`v^2` in noise :math:`\\sigma_v^2`): a velocity
         the filter is sure of is fed forward whole, one of the size of its noise mostly not."""
         filt = self.host.filter
-        v = filt.velocity
         var = getattr(filt, "velocity_variance", None)
         if not self.host.config.ff_shrink or var is None:
-            return v
+            return filt.velocity
+        if var is self._v_ff_of:  # the filter's state of last time (a new array with each update)
+            return self._v_ff
+        v = filt.velocity
         v2 = v * v
         w = np.divide(v2, v2 + var, out=np.zeros_like(v2), where=v2 > 0)  # 0 where v = 0
-        return v * w
+        self._v_ff_of, self._v_ff = var, v * w
+        return self._v_ff
 
     @property
     def _no_vstif_ff(self) -> str:
