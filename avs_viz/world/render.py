@@ -248,7 +248,7 @@ class SceneRenderer:
             img = self._exposed_windows(views, k1, rects)
         else:  # the whole image (with the plane partly behind a camera, its whole background)
             src = None if rects is None else self.lens_sources(rects, k1)
-            img = self._mean([self.draw(v, None, src) for v in views], None)
+            img = self._mean([self.draw(v, None, src) for v in views])
             img = self.distort(img, k1)
         if noise_offset is not None:
             self.noise.add_at(img, noise_offset, rects)
@@ -260,14 +260,17 @@ class SceneRenderer:
         return self.background_downscale == 1 and not any(v[3] is not None and v[3][2] for v in views)
 
     def _exposed_windows(self, views: Sequence[tuple], k1: float, rects: list) -> np.ndarray:
-        """:meth:`exposed` inside the disjoint ``rects`` only: each view drawn in the pinhole
-        rectangles the lens images onto them (:meth:`_draw_in`), their mean there (:meth:`_mean`),
-        and per rectangle a ``cv2.remap`` through the lens's inverse map restricted to its pixels
-        (the whole image's map, sliced: each output pixel reads the same taps as in the whole image)."""
+        """:meth:`exposed` inside the disjoint ``rects`` only: every view drawn in the pinhole
+        rectangles the lens images onto them (:meth:`_draw_views_in`, one pass for all views), their
+        mean there (:meth:`_stack_mean`), and per rectangle a ``cv2.remap`` through the lens's inverse
+        map restricted to its pixels (the whole image's map, sliced: each output pixel reads the same
+        taps as in the whole image)."""
         src = self.lens_sources(rects, k1)
-        pinhole = self._mean([self._draw_in(v, src) for v in views], src)
+        stack = self._draw_views_in(views, src)  # (V, H, W[, 3]), defined inside src only
         if k1 == 0.0:
-            return pinhole
+            return self._stack_mean(stack, src, self._plain())
+        # the remap reads the pinhole image inside src only: no need to fill the rest
+        pinhole = self._stack_mean(stack, src, np.empty_like(stack[0]))
         map_x, map_y = self._lens_map(k1)
         out = self._plain()
         plain = self.plain_color
@@ -284,100 +287,158 @@ class SceneRenderer:
         return out
 
     def _draw_in(self, view: tuple, rects: list) -> np.ndarray:
-        """The image of one of :meth:`views` drawn only inside ``rects`` (which may overlap):
-        per rectangle, in turn, its background (the homography shifted to its origin) and the
-        markers' warps clipped to it (each homography shifted to the clipped box's origin), far
-        to near; plain elsewhere. A pixel in several rectangles is drawn whole again by each."""
-        _, _, warps, background = view
+        """The image of one of :meth:`views` drawn only inside ``rects`` (which may overlap), plain
+        elsewhere (:meth:`_draw_views_in` of the one view)."""
         img = self._plain()
-        if not rects:
-            return img
-        R = np.array(rects, dtype=int)  # (m, 4)
-        if background is not None:
-            level, HL = background[0], background[1]
-            tex_bg = self._bg_levels[level]
-            bg_h = np.repeat(HL[None], len(R), axis=0)  # [[1, 0, -x0], [0, 1, -y0], [0, 0, 1]] @ HL
-            bg_h[:, :2] -= R[:, :2, None] * HL[2]
-        if warps:
-            box = np.array([w[3] for w in warps], dtype=int)  # (n, 4)
-            lo = np.maximum(R[:, None, :2], box[None, :, :2])  # (m, n, 2) the clipped boxes
-            hi = np.minimum(R[:, None, 2:], box[None, :, 2:])
-            hit = (hi > lo).all(axis=2)  # (m, n)
-            Hm = np.stack([w[1] for w in warps])  # (n, 3, 3)
-            shift = lo - box[None, :, :2]  # (m, n, 2) clipped origin in the marker's ROI
-            Hc = np.repeat(Hm[None], len(R), axis=0)  # (m, n, 3, 3)
-            Hc[:, :, :2] -= shift[..., None] * Hm[None, :, 2:3]
-            lo_l, hi_l, hit_l = lo.tolist(), hi.tolist(), hit.tolist()
-        warp, inter, transparent = cv2.warpPerspective, cv2.INTER_LINEAR, cv2.BORDER_TRANSPARENT
-        plain = self.plain_color
-        for i, (x0, y0, x1, y1) in enumerate(R.tolist()):
-            if background is not None:
-                warp(tex_bg, bg_h[i], (x1 - x0, y1 - y0), img[y0:y1, x0:x1], inter, cv2.BORDER_CONSTANT, plain)
-            else:
-                img[y0:y1, x0:x1] = plain
-            if not warps:
-                continue
-            for j in (j for j, h in enumerate(hit_l[i]) if h):
-                (a0, b0), (a1, b1) = lo_l[i][j], hi_l[i][j]
-                warp(warps[j][0], Hc[i, j], (a1 - a0, b1 - b0), img[b0:b1, a0:a1], inter, transparent)
+        if rects:
+            self._draw_views_in([view], rects, img[None])
         return img
 
+    def _draw_views_in(self, views: Sequence[tuple], rects: list, out: np.ndarray | None = None) -> np.ndarray:
+        """Each of :meth:`views` drawn only inside ``rects`` (which may overlap), into ``out[v]``
+        ((V, H, W[, 3]) uint8; default a new stack whose pixels outside ``rects`` are undefined):
+        per view and rectangle, in turn, its background (the homography shifted to the rectangle's
+        origin) and the markers' warps clipped to it (each homography shifted to the clipped box's
+        origin), far to near. A pixel in several rectangles is drawn whole again by each.
+
+        The clipping of every view's markers to every rectangle is one vectorised pass; only the
+        warps are per view, rectangle and marker."""
+        V = len(views)
+        if out is None:
+            W, H = self._size
+            out = np.empty((V, H, W) if self._channels == 1 else (V, H, W, 3), np.uint8)
+        if not rects:
+            return out
+        R = np.array(rects, dtype=int)  # (m, 4)
+        m = len(R)
+        rect_l = R.tolist()
+        flat = [w for v in views for w in v[2]]  # every view's warps, view by view, far to near
+        if flat:
+            box = np.array([w[3] for w in flat], dtype=int)  # (n, 4)
+            view_of = np.repeat(np.arange(V), [len(v[2]) for v in views])  # (n,)
+            lo = np.maximum(R[:, None, :2], box[None, :, :2])  # (m, n, 2) the clipped boxes
+            hi = np.minimum(R[:, None, 2:], box[None, :, 2:])
+            ri, ji = np.nonzero((hi > lo).all(axis=2))  # the hits, by rectangle, then far to near
+            order = np.argsort(view_of[ji], kind="stable")  # by view, then rectangle, then far to near
+            ri, ji = ri[order], ji[order]
+            lo_h, hi_h = lo[ri, ji], hi[ri, ji]  # (h, 2)
+            Hm = np.stack([flat[j][1] for j in ji.tolist()]) if len(ji) else np.empty((0, 3, 3))  # (h, 3, 3)
+            # [[1, 0, -a0], [0, 1, -b0], [0, 0, 1]] @ Hm: the clipped box's origin in the marker's ROI
+            Hm[:, :2] -= (lo_h - box[ji, :2])[..., None] * Hm[:, 2:3]
+            hits = list(zip((view_of[ji] * m + ri).tolist(), ji.tolist(), Hm, lo_h.tolist(), hi_h.tolist()))
+        else:
+            hits = []
+        hits.append((V * m, 0, None, None, None))  # a sentinel past the last (view, rectangle)
+        warp, inter = cv2.warpPerspective, cv2.INTER_LINEAR
+        transparent, constant = cv2.BORDER_TRANSPARENT, cv2.BORDER_CONSTANT
+        plain = self.plain_color
+        k = 0
+        for v, view in enumerate(views):
+            img, background = out[v], view[3]
+            if background is not None:
+                tex_bg, HL = self._bg_levels[background[0]], background[1]
+                bg_h = np.repeat(HL[None], m, axis=0)  # [[1, 0, -x0], [0, 1, -y0], [0, 0, 1]] @ HL
+                bg_h[:, :2] -= R[:, :2, None] * HL[2]
+            for i, (x0, y0, x1, y1) in enumerate(rect_l):
+                if background is not None:
+                    warp(tex_bg, bg_h[i], (x1 - x0, y1 - y0), img[y0:y1, x0:x1], inter, constant, plain)
+                else:
+                    img[y0:y1, x0:x1] = plain
+                key = v * m + i
+                while hits[k][0] == key:
+                    _, j, Hc, (a0, b0), (a1, b1) = hits[k]
+                    warp(flat[j][0], Hc, (a1 - a0, b1 - b0), img[b0:b1, a0:a1], inter, transparent)
+                    k += 1
+        return out
+
     @staticmethod
-    def _mean(imgs: list[np.ndarray], rects: list | None) -> np.ndarray:
-        """The mean of ``imgs`` (one image each sub-frame), rounded half up, in integers: of the
-        whole images (``rects`` None; a new image) or inside ``rects`` only (into the first)."""
-        if len(imgs) == 1:
-            return imgs[0]
-        n = len(imgs)
-        if rects is None:
-            acc = imgs[0].astype(np.uint16)
-            for im in imgs[1:]:
-                acc += im
-            acc += n // 2
-            acc //= n
-            return acc.astype(np.uint8)
-        out = imgs[0].copy()  # the rectangles may overlap: read from the sub-frames, write here
+    def _stack_mean(stack: np.ndarray, rects: list, out: np.ndarray) -> np.ndarray:
+        """The mean of the images of ``stack`` (V, H, W[, 3]) inside ``rects`` (which may overlap),
+        rounded half up, in integers, written into ``out`` (returned); ``out`` is unchanged elsewhere."""
+        n = len(stack)
+        if n == 1:
+            for x0, y0, x1, y1 in rects:
+                out[y0:y1, x0:x1] = stack[0, y0:y1, x0:x1]
+            return out
+        add = np.add.reduce
         for x0, y0, x1, y1 in rects:
-            acc = imgs[0][y0:y1, x0:x1].astype(np.uint16)
-            for im in imgs[1:]:
-                acc += im[y0:y1, x0:x1]
+            acc = add(stack[:, y0:y1, x0:x1], axis=0, dtype=np.uint16)
             acc += n // 2
             acc //= n
             out[y0:y1, x0:x1] = acc
         return out
+
+    @staticmethod
+    def _mean(imgs: list[np.ndarray]) -> np.ndarray:
+        """The mean of the whole images ``imgs`` (one each sub-frame), rounded half up, in
+        integers (a new image; the one image itself if there is one)."""
+        if len(imgs) == 1:
+            return imgs[0]
+        n = len(imgs)
+        acc = imgs[0].astype(np.uint16)
+        for im in imgs[1:]:
+            acc += im
+        acc += n // 2
+        acc //= n
+        return acc.astype(np.uint8)
 
     def lens_sources(self, windows, k1: float) -> list[tuple[int, int, int, int]]:
         """The pinhole-image rectangles ``(x0, y0, x1, y1)`` [px], clipped to the image, that a
         radial lens ``k1`` images onto ``windows`` (clipped to the image): what the bilinear remap
         of the windows' pixels reads, from the lens's inverse map (:meth:`_lens_map`) over each
         window, a pixel wider each side (``cv2.remap`` rounds the map to 1/32 px before taking its
-        two taps per axis); ``k1 = 0``: the windows themselves."""
+        two taps per axis); ``k1 = 0``: the windows themselves.
+
+        Where the map's ``x`` grows along every row and its ``y`` down every column (a lens with
+        no fold over the image, checked once per ``k1``), a window's extremes lie on its edges:
+        the least ``x`` on its left column, the greatest on its right one, the same for ``y`` on
+        its top and bottom rows; these are read for all windows at once (the same bounds as over
+        the whole window's pixels)."""
         W, H = self._size
         wins = _disjoint(windows, W, H) if k1 != 0.0 else [tuple(w) for w in windows]
-        if k1 == 0.0:
+        if k1 == 0.0 or not wins:
             return wins
         map_x, map_y = self._lens_map(k1)
-        out = []
-        for x0, y0, x1, y1 in wins:
-            mx, my = map_x[y0:y1, x0:x1], map_y[y0:y1, x0:x1]
-            a0, a1 = max(int(np.floor(mx.min())) - 1, 0), min(int(np.ceil(mx.max())) + 2, W)
-            b0, b1 = max(int(np.floor(my.min())) - 1, 0), min(int(np.ceil(my.max())) + 2, H)
-            if a1 > a0 and b1 > b0:
-                out.append((a0, b0, a1, b1))
-        return out
+        w = np.array(wins)  # (m, 4)
+        if self._lens_monotone:
+            x0, y0, x1, y1 = w.T
+            steps = np.arange(max(int((w[:, 2:] - w[:, :2]).max()), 1))  # (L,)
+            rows = np.minimum(y0[:, None] + steps, y1[:, None] - 1)  # (m, L) each window's rows (repeating its last)
+            cols = np.minimum(x0[:, None] + steps, x1[:, None] - 1)  # (m, L) its columns
+            lo_x, hi_x = map_x[rows, x0[:, None]].min(axis=1), map_x[rows, x1[:, None] - 1].max(axis=1)
+            lo_y, hi_y = map_y[y0[:, None], cols].min(axis=1), map_y[y1[:, None] - 1, cols].max(axis=1)
+        else:
+            ext = [
+                (mx.min(), mx.max(), my.min(), my.max())
+                for mx, my in ((map_x[b0:b1, a0:a1], map_y[b0:b1, a0:a1]) for a0, b0, a1, b1 in wins)
+            ]
+            lo_x, hi_x, lo_y, hi_y = np.array(ext, dtype=float).T
+        a0 = np.maximum(np.floor(lo_x).astype(int) - 1, 0)
+        a1 = np.minimum(np.ceil(hi_x).astype(int) + 2, W)
+        b0 = np.maximum(np.floor(lo_y).astype(int) - 1, 0)
+        b1 = np.minimum(np.ceil(hi_y).astype(int) + 2, H)
+        keep = (a1 > a0) & (b1 > b0)
+        return [tuple(r) for r in np.stack([a0, b0, a1, b1], axis=1)[keep].tolist()]
 
     def _lens_map(self, k1: float) -> tuple[np.ndarray, np.ndarray]:
         """The lens's inverse map, (H, W) float32 each: the pinhole pixel ``(x, y)`` that
         :func:`~avs_viz.world.lens.undistort_px` gives for each distorted pixel (-10, off the
-        image, beyond the lens's fold); cached for the last ``k1``."""
+        image, beyond the lens's fold); cached for the last ``k1``, with ``_lens_monotone``:
+        whether the map has no fold, its ``x`` non-decreasing along the rows and its ``y`` down
+        the columns (:meth:`lens_sources` then reads window edges only)."""
         cached = getattr(self, "_lens_maps", None)
         if cached is None or cached[0] != k1:
             W, H = self._size
             grid = np.stack(np.meshgrid(np.arange(W, dtype=float), np.arange(H, dtype=float)), axis=-1)  # (H, W, 2)
             K = self._K
             src = undistort_px(grid, float(K[0, 0]), np.array([K[0, 2], K[1, 2]]), k1)
+            folded = ~np.isfinite(src).all(axis=-1)
             src = np.where(np.isfinite(src), src, -10.0).astype(np.float32)
-            cached = self._lens_maps = (k1, np.ascontiguousarray(src[..., 0]), np.ascontiguousarray(src[..., 1]))
+            map_x, map_y = np.ascontiguousarray(src[..., 0]), np.ascontiguousarray(src[..., 1])
+            self._lens_monotone = bool(
+                not folded.any() and (np.diff(map_x, axis=1) >= 0).all() and (np.diff(map_y, axis=0) >= 0).all()
+            )
+            cached = self._lens_maps = (k1, map_x, map_y)
         return cached[1], cached[2]
 
     def distort(self, img: np.ndarray, k1: float) -> np.ndarray:
