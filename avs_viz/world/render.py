@@ -286,69 +286,47 @@ class SceneRenderer:
             )
         return out
 
-    def _draw_in(self, view: tuple, rects: list) -> np.ndarray:
-        """The image of one of :meth:`views` drawn only inside ``rects`` (which may overlap), plain
-        elsewhere (:meth:`_draw_views_in` of the one view)."""
-        img = self._plain()
-        if rects:
-            self._draw_views_in([view], rects, img[None])
-        return img
+    def _draw_views_in(self, views: Sequence[tuple], rects: list) -> np.ndarray:
+        """Each of :meth:`views` drawn inside ``rects`` (which may overlap) into a new stack
+        (V, H, W[, 3]) uint8 whose pixels outside ``rects`` are undefined: per view, the background
+        in each rectangle (the homography shifted to its origin), then, far to near, each marker
+        whose box meets a rectangle, whole (the whole image's warp, in place): inside the
+        rectangles every pixel is composited as in the whole image.
 
-    def _draw_views_in(self, views: Sequence[tuple], rects: list, out: np.ndarray | None = None) -> np.ndarray:
-        """Each of :meth:`views` drawn only inside ``rects`` (which may overlap), into ``out[v]``
-        ((V, H, W[, 3]) uint8; default a new stack whose pixels outside ``rects`` are undefined):
-        per view and rectangle, in turn, its background (the homography shifted to the rectangle's
-        origin) and the markers' warps clipped to it (each homography shifted to the clipped box's
-        origin), far to near. A pixel in several rectangles is drawn whole again by each.
-
-        The clipping of every view's markers to every rectangle is one vectorised pass; only the
-        warps are per view, rectangle and marker."""
+        Which markers meet which rectangles is one vectorised test for all views; only the warps
+        are per view, rectangle and marker."""
         V = len(views)
-        if out is None:
-            W, H = self._size
-            out = np.empty((V, H, W) if self._channels == 1 else (V, H, W, 3), np.uint8)
+        W, H = self._size
+        out = np.empty((V, H, W) if self._channels == 1 else (V, H, W, 3), np.uint8)
         if not rects:
             return out
         R = np.array(rects, dtype=int)  # (m, 4)
-        m = len(R)
         rect_l = R.tolist()
         flat = [w for v in views for w in v[2]]  # every view's warps, view by view, far to near
+        drawn: list[list[tuple]] = [[] for _ in views]
         if flat:
             box = np.array([w[3] for w in flat], dtype=int)  # (n, 4)
-            view_of = np.repeat(np.arange(V), [len(v[2]) for v in views])  # (n,)
-            lo = np.maximum(R[:, None, :2], box[None, :, :2])  # (m, n, 2) the clipped boxes
-            hi = np.minimum(R[:, None, 2:], box[None, :, 2:])
-            ri, ji = np.nonzero((hi > lo).all(axis=2))  # the hits, by rectangle, then far to near
-            order = np.argsort(view_of[ji], kind="stable")  # by view, then rectangle, then far to near
-            ri, ji = ri[order], ji[order]
-            lo_h, hi_h = lo[ri, ji], hi[ri, ji]  # (h, 2)
-            Hm = np.stack([flat[j][1] for j in ji.tolist()]) if len(ji) else np.empty((0, 3, 3))  # (h, 3, 3)
-            # [[1, 0, -a0], [0, 1, -b0], [0, 0, 1]] @ Hm: the clipped box's origin in the marker's ROI
-            Hm[:, :2] -= (lo_h - box[ji, :2])[..., None] * Hm[:, 2:3]
-            hits = list(zip((view_of[ji] * m + ri).tolist(), ji.tolist(), Hm, lo_h.tolist(), hi_h.tolist()))
-        else:
-            hits = []
-        hits.append((V * m, 0, None, None, None))  # a sentinel past the last (view, rectangle)
+            lo = np.maximum(R[:, None, :2], box[None, :, :2])  # (m, n, 2)
+            meets = (lo < np.minimum(R[:, None, 2:], box[None, :, 2:])).all(axis=2).any(axis=0)  # (n,)
+            view_of = np.repeat(np.arange(V), [len(v[2]) for v in views]).tolist()
+            for j in np.flatnonzero(meets).tolist():  # far to near within each view
+                drawn[view_of[j]].append(flat[j])
         warp, inter = cv2.warpPerspective, cv2.INTER_LINEAR
         transparent, constant = cv2.BORDER_TRANSPARENT, cv2.BORDER_CONSTANT
         plain = self.plain_color
-        k = 0
         for v, view in enumerate(views):
             img, background = out[v], view[3]
             if background is not None:
                 tex_bg, HL = self._bg_levels[background[0]], background[1]
-                bg_h = np.repeat(HL[None], m, axis=0)  # [[1, 0, -x0], [0, 1, -y0], [0, 0, 1]] @ HL
+                bg_h = np.repeat(HL[None], len(R), axis=0)  # [[1, 0, -x0], [0, 1, -y0], [0, 0, 1]] @ HL
                 bg_h[:, :2] -= R[:, :2, None] * HL[2]
-            for i, (x0, y0, x1, y1) in enumerate(rect_l):
-                if background is not None:
-                    warp(tex_bg, bg_h[i], (x1 - x0, y1 - y0), img[y0:y1, x0:x1], inter, constant, plain)
-                else:
+                for (x0, y0, x1, y1), Hs in zip(rect_l, bg_h):
+                    warp(tex_bg, Hs, (x1 - x0, y1 - y0), img[y0:y1, x0:x1], inter, constant, plain)
+            else:
+                for x0, y0, x1, y1 in rect_l:
                     img[y0:y1, x0:x1] = plain
-                key = v * m + i
-                while hits[k][0] == key:
-                    _, j, Hc, (a0, b0), (a1, b1) = hits[k]
-                    warp(flat[j][0], Hc, (a1 - a0, b1 - b0), img[b0:b1, a0:a1], inter, transparent)
-                    k += 1
+            for texture, Hm, roi_size, (xa, ya, xb, yb) in drawn[v]:
+                warp(texture, Hm, roi_size, img[ya:yb, xa:xb], inter, transparent)
         return out
 
     @staticmethod
