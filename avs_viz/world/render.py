@@ -265,7 +265,7 @@ class SceneRenderer:
         mean there (:meth:`_stack_mean`), and per rectangle a ``cv2.remap`` through the lens's inverse
         map restricted to its pixels (the whole image's map, sliced: each output pixel reads the same
         taps as in the whole image)."""
-        src = self.lens_sources(rects, k1)
+        src = list(rects) if k1 == 0.0 else self._lens_sources(rects, k1)  # rects: disjoint, clipped
         stack = self._draw_views_in(views, src)  # (V, H, W[, 3]), defined inside src only
         if k1 == 0.0:
             return self._stack_mean(stack, src, self._plain())
@@ -373,9 +373,15 @@ class SceneRenderer:
         its top and bottom rows; these are read for all windows at once (the same bounds as over
         the whole window's pixels)."""
         W, H = self._size
-        wins = _disjoint(windows, W, H) if k1 != 0.0 else [tuple(w) for w in windows]
-        if k1 == 0.0 or not wins:
-            return wins
+        if k1 == 0.0:
+            return [tuple(w) for w in windows]
+        return self._lens_sources(_disjoint(windows, W, H), k1)
+
+    def _lens_sources(self, wins: list, k1: float) -> list[tuple[int, int, int, int]]:
+        """:meth:`lens_sources` of ``wins``, already disjoint and clipped to the image, ``k1 != 0``."""
+        if not wins:
+            return []
+        W, H = self._size
         map_x, map_y = self._lens_map(k1)
         w = np.array(wins)  # (m, 4)
         if self._lens_monotone:

@@ -330,7 +330,11 @@ class World:
             return self.q[None].copy(), self.target_position()[None]
         times = exposure_times(self.t, e, samples)
         q = self._exposure_q(times)
-        return q, np.array([self.target_back(self.t - tk) for tk in times])
+        back = self.t - times  # [s] (K,)
+        if self.target_moving and isinstance(self.path, LinePath) and (back > 0.0).all():
+            # target_back of each, in one pass along the line (the same numbers)
+            return q, self.target_start + self.path.offset_at(np.maximum(self.t_track - back, 0.0))
+        return q, np.array([self.target_back(s) for s in back.tolist()])
 
     def _exposure_q(self, times: np.ndarray) -> np.ndarray:
         """Joints at ``times`` within the last tick (from the plant's closed form; before the tick
