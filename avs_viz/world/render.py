@@ -238,11 +238,13 @@ class SceneRenderer:
 
         ``windows``: as in :meth:`draw`, only these rectangles ``(x0, y0, x1, y1)`` [px] of the
         result are wanted, and only they are made (:meth:`_exposed_windows`): each view is drawn
-        (background and markers) inside the pinhole rectangles the lens maps onto them
-        (:meth:`lens_sources`), the views are averaged there, and each window is remapped through
-        its own part of the lens's inverse map; the rest of the image is left plain. Inside the
-        windows the image is the whole image's up to the rounding of the shifted homographies
-        (see :meth:`draw`; checked open-loop in the tests). ``None``: the whole image."""
+        (the background in each rectangle, then every marker meeting one, whole) inside the pinhole
+        rectangles the lens maps onto them (:meth:`lens_sources`), the views are averaged there, and
+        each window is remapped through its own part of the lens's inverse map; the rest of the
+        image is left plain. This is the same image model, not an approximation of it: every
+        sub-frame is drawn, and inside the windows the image is the whole image's up to the
+        rounding of the background's shifted homographies (see :meth:`draw`; checked open-loop in
+        the tests, where none differed). ``None``: the whole image."""
         rects = None if windows is None else _disjoint(windows, *self._size)
         if rects is not None and self._windowable(views):
             img = self._exposed_windows(views, k1, rects)
