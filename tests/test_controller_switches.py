@@ -19,7 +19,7 @@ from avs_viz.errors import ConfigError
 from avs_viz.interface import JointLimits, Observation
 from avs_viz.sim import Simulation
 
-SWITCHES = ("guard", "ff_accel", "ff_filter", "explore_until_known", "vstif_gate")
+SWITCHES = ("guard", "ff_accel", "ff_filter", "explore_until_known", "explore_target_motion", "vstif_gate")
 
 
 def tracking(ticks: int = 20, seed: int = 0, **changes) -> Simulation:
@@ -170,7 +170,7 @@ def test_without_the_gate_an_implausible_vstif_teaches_the_jacobian(gate):
 
 def test_the_published_method_runs_with_every_addition_off():
     """All additions off (the identified drive, the filter, the acceleration, the damping, the
-    null-space pull, the guard, the exploration until known, the gate): a 600 mm/s line tracked,
+    null-space pull, the guard, the exploration until known and its target model, the gate): a 600 mm/s line tracked,
     each tick's command the guard's plain clamp of eq. 29's."""
     published = dict(
         drive_id=False,
@@ -180,6 +180,7 @@ def test_the_published_method_runs_with_every_addition_off():
         null_gain=0.0,
         guard=False,
         explore_until_known=False,
+        explore_target_motion=False,
         vstif_gate=False,
     )
     sim = Simulation(RunConfig(duration=3.0, seed=2).with_(vision="geometric", speed_mm_s=600.0, **published))

@@ -230,6 +230,12 @@ class ControllerConfig:
         help="explore on past explore_cycles while the initial Jacobian's relative standard error exceeds "
         "explore_rel_se (false: exactly explore_cycles cycles)",
     )
+    explore_target_motion: bool = setting(
+        True,
+        help="fit the initial Jacobian with the target's own image motion over time beside it (a smooth "
+        "spline in time per feature coordinate, kept where the data show it), so a target that moves "
+        "during the exploration is not booked to the joints; false: the target assumed still",
+    )
     vstif_gate: bool = setting(
         True,
         help="extended: reject a VSTIF whose self-motion disagrees with the one expected otherwise (the "
@@ -254,7 +260,8 @@ class ControllerConfig:
 #: ``published``: the controllers as the paper built them, every addition of ours switched off:
 #: the published RLS estimate and eq. 29 (its feed-forward the last tick's ``dx'_ro / T``), no
 #: identified drive, no target-motion filter, no damping (the plain pseudo-inverse), no
-#: null-space pull, a joint clamp for a guard, the exploration's fixed cycles, every VSTIF used.
+#: null-space pull, a joint clamp for a guard, the exploration's fixed cycles with the target assumed
+#: still, every VSTIF used.
 CONTROLLER_PRESETS: dict[str, dict] = {
     "ours": {},
     "published": {
@@ -266,6 +273,7 @@ CONTROLLER_PRESETS: dict[str, dict] = {
         "null_gain": 0.0,
         "guard": False,
         "explore_until_known": False,
+        "explore_target_motion": False,
         "vstif_gate": False,
     },
 }

@@ -7,8 +7,8 @@ limits and, once, the pixel positions of marks seen by both cameras for rectific
 
 Per tick :class:`AVSController` puts the parts together:
 
-1. exploring (:mod:`.exploration`), small joint moves with the target still until the initial
-   Jacobian is fitted; then, tracking,
+1. exploring (:mod:`.exploration`), small joint moves until the initial Jacobian is fitted
+   (the target's own motion fitted beside it); then, tracking,
 2. the mode (:mod:`.modes`, ``config.mode``) teaches the estimate and says what to feed
    forward: conventional AVS the whole observed change and nothing, extended AVS the VSTIF's
    self-motion (eqs. 21-26) and the target's filtered image motion (eq. 27,
