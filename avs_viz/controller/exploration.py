@@ -33,7 +33,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
+from scipy import interpolate, stats
 
 from ..interface import Observation
 from .config import ControllerConfig
@@ -136,15 +136,14 @@ class Exploration:
 
 def spline_basis(ts: np.ndarray, knot_s: float) -> np.ndarray:
     """Uniform cubic B-splines over the times ``ts`` (k,) [s], knots ``knot_s`` apart from
-    ``min(ts)``: (k, p), ``p = ceil(span / knot_s) + 3`` columns. Their span holds every cubic on
-    each knot interval, joined with continuous slope and curvature, constants included (the
-    columns sum to 1)."""
+    ``min(ts)``: (k, p), ``p = ceil(span / knot_s) + 3`` columns (SciPy's
+    ``BSpline.design_matrix``). Their span holds every cubic on each knot interval, joined with
+    continuous slope and curvature, constants included (the columns sum to 1)."""
     ts = np.asarray(ts, dtype=float)
     t0 = float(ts.min())
     intervals = max(1, math.ceil((float(ts.max()) - t0) / knot_s - 1e-9))
-    u = (ts[:, None] - t0) / knot_s - np.arange(-1, intervals + 2)[None, :]  # (k, p) from each centre
-    a = np.abs(u)
-    return np.where(a < 1.0, 2.0 / 3.0 - a**2 + 0.5 * a**3, np.where(a < 2.0, (2.0 - a) ** 3 / 6.0, 0.0))
+    knots = t0 + knot_s * np.arange(-3, intervals + 4)  # p + 4 knots, the base interval [t0, t0 + span]
+    return interpolate.BSpline.design_matrix(ts, knots, 3, extrapolate=True).toarray()
 
 
 def jacobian_with_target_motion(
