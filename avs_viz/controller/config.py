@@ -211,6 +211,23 @@ class ControllerConfig:
     ff_shrink: bool = setting(
         False, help="imm: feed the velocity forward weighed by what the filter knows of it, v v^2 / (v^2 + var v)"
     )
+    ff_weigh: bool = setting(
+        True,
+        help="extended: weigh the target motion fed forward per coordinate by how well it predicted the "
+        "motion the VSTIF observed once its time came, alpha = clip(<p, o> / <p, p>, 0, 1) over ff_weigh_window "
+        "ticks (controller.ff_weight)",
+    )
+    ff_weigh_window: float = setting(
+        30.0, help="ff_weigh: the fading window of the judgement", unit="ticks", low=1.0, low_open=True, high=1000.0
+    )
+    ff_weigh_span: int = setting(
+        24,
+        help="ff_weigh: the ticks each judgement sums, predicted against observed motion (the target's "
+        "displacement over them, not one tick's velocity)",
+        unit="ticks",
+        low=1,
+        high=100,
+    )
     # each addition to the published method, switched off by its own setting (controller.<field>)
     guard: bool = setting(
         True,
@@ -267,5 +284,6 @@ CONTROLLER_PRESETS: dict[str, dict] = {
         "guard": False,
         "explore_until_known": False,
         "vstif_gate": False,
+        "ff_weigh": False,
     },
 }

@@ -332,6 +332,7 @@ class IMMTargetFilter(_Kinematics):
         self._x = np.zeros((self.m, 3))
         self._surprise = np.zeros(self.m)  # (m,) the sign of last tick's held surprise, 0: none
         self._v_peak = np.zeros(self.m)  # (m,) [px/s] the recent peak speed, decaying by PEAK_DECAY a tick
+        self.restarted = np.zeros(self.m, dtype=bool)
         self.n = 0
 
     def update(self, dx_target: np.ndarray) -> np.ndarray:
@@ -412,6 +413,8 @@ class IMMTargetFilter(_Kinematics):
             P[:, restart] = Pr
             mu[:, restart] = np.array([[0.99], [0.01]])
         self._xj, self._Pj, self._s = x, P, s
+        #: (m,) the coordinates restarted this update (a step of velocity no model predicted)
+        self.restarted = np.zeros(self.m, dtype=bool) if restart is None else restart
         self._x = (mu[..., None] * x).sum(0)
         self._v_peak = np.maximum(np.abs(self._x[:, 1]), self.PEAK_DECAY * self._v_peak)
         self.n += 1

@@ -27,6 +27,7 @@ from ..config import ControllerConfig
 from ..dynamic_broyden import DynamicEstimator
 from ..jacobian import JacobianEstimator, make_estimator
 from ..landmarks import LandmarkQualifier
+from ..predictor import DriveModel
 from ..status import ControllerStatus
 from ..stereo import StereoRectifier
 from ..target_motion import TargetFilter
@@ -46,6 +47,7 @@ class ModeHost(Protocol):
     status: ControllerStatus
     landmarks: LandmarkQualifier | None
     rectifier: StereoRectifier | None
+    drive: DriveModel  # the identified joint drive (``config.drive_id``): ``drive.ahead()``
 
 
 class Mode(ABC):

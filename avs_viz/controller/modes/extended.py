@@ -10,7 +10,8 @@ filter (:mod:`..target_motion`) turns into the :math:`\\dot x'_{ro}` eq. 29 feed
 Additions to the published method, each a setting: the plausibility gate on the VSTIF
 (``vstif_gate``), the filter's path kept on ticks without a VSTIF (``ff_fill``), the
 acceleration fed forward (``ff_accel``), the velocity weighed by its uncertainty
-(``ff_shrink``). With too few landmarks for the configured model the paper's 3x3 model
+(``ff_shrink``), the target motion weighed by how well it predicts (``ff_weigh``,
+:mod:`..ff_weight`). With too few landmarks for the configured model the paper's 3x3 model
 stands in and the estimate is not taught; with fewer than 3 there is no VSTIF.
 """
 
@@ -21,6 +22,8 @@ import math
 import numpy as np
 
 from ...interface import Observation
+from ..ff_weight import FeedForwardWeight, lead_ticks
+from ..law import AHEAD_FF
 from ..vstif import VSTIFSplit, split_rectified
 from .base import FeedForward, Mode, ModeHost
 
@@ -42,6 +45,8 @@ class ExtendedMode(Mode):
         self.fallback = False  # the last fit used the paper's model in place of the configured one
         #: ``(obs, q, ok, rectifier)``: the last observation rectified, kept for the next tick's ``prev``
         self.rect_cache: tuple | None = None
+        #: the feed-forward's weight by its predictive skill (``ff_weigh``), built on first use
+        self.weight: FeedForwardWeight | None = None
 
     # ------------------------------------------------------------------ one tick
     def learn(self, prev: Observation, obs: Observation) -> None:
@@ -70,6 +75,7 @@ class ExtendedMode(Mode):
             status.x_prime = split.x_prime.copy()
             status.fit_residual_px = split.fit_residual_px
             host.filter.update(split.dx_target)
+            self._observed(split.dx_target, obs.t - prev.t)
             self.coast = 0
             return
         # no VSTIF: measure the target's motion by the Jacobian (ff_fill), or coast on the
@@ -79,15 +85,51 @@ class ExtendedMode(Mode):
             # the target's motion by the Jacobian as taught so far: the filter's path keeps this
             # tick's motion, and the noise of x_o(k) still cancels in it against the next tick's
             # split (eq. 27 carries x_o(k) into x'_o(k+1))
-            host.filter.update(x_o - prev.x_o - est.J @ dtheta)
+            dx_target = x_o - prev.x_o - est.J @ dtheta
+            host.filter.update(dx_target)
+            self._observed(dx_target, obs.t - prev.t)
         elif self.coast > self.COAST_TICKS:
             host.filter.reset()
         if not status.notice:
             status.notice = f"fewer than 3 usable landmarks: no VSTIF, Jacobian frozen this tick, {self._no_vstif_ff}"
 
     def feed_forward(self) -> FeedForward:
-        a_ro = getattr(self.host.filter, "acceleration", None) if self.host.config.ff_accel else None
-        return self.v_ff(), a_ro
+        c = self.host.config
+        a_ro = getattr(self.host.filter, "acceleration", None) if c.ff_accel else None
+        v_ro = self.v_ff()
+        if not c.ff_weigh:
+            return v_ro, a_ro
+        # the unweighed model's velocity where the command acts, as the law feeds it forward
+        # (controller.law.servo_command), judged when it is due; then the model weighed
+        weight = self._weight()
+        if c.drive_id:
+            horizon = self.host.drive.ahead()[1]
+            h = horizon + AHEAD_FF * c.dt
+            pred = v_ro if a_ro is None else v_ro + a_ro * h
+        else:
+            horizon, pred = c.latency_ticks * c.dt, v_ro
+        alpha = weight.alpha
+        weight.issue(pred, lead_ticks(horizon, c.dt))
+        return alpha * v_ro, None if a_ro is None else alpha * a_ro
+
+    def target_lost(self) -> None:
+        if self.weight is not None:
+            self.weight.reset()
+
+    def _weight(self) -> FeedForwardWeight:
+        if self.weight is None:
+            c = self.host.config
+            self.weight = FeedForwardWeight(len(self.host.filter.velocity), c.ff_weigh_window, c.ff_weigh_span)
+        return self.weight
+
+    def _observed(self, dx_target: np.ndarray, dt: float) -> None:
+        """This tick's target motion as measured (``ff_weigh``): judge the predictions due."""
+        if self.host.config.ff_weigh and dt > 0:
+            weight = self._weight()
+            restarted = getattr(self.host.filter, "restarted", None)
+            if restarted is not None and restarted.any():
+                weight.manoeuvre(restarted)
+            weight.observe(dx_target / dt)
 
     def v_ff(self) -> np.ndarray:
         """The target's image velocity to feed forward [px/s], (m,): the filter's estimate ``v``,
