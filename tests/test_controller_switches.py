@@ -73,8 +73,8 @@ def test_without_the_guard_the_command_is_only_clamped_to_the_joint_limits():
 def test_the_acceleration_feed_forward_adds_the_filters_acceleration_or_nothing(accel):
     """With the identified drive the velocity fed forward is v + a (H + T/2) (law.servo_command):
     the addition is along the IMM's acceleration, one positive factor for every coordinate; with
-    ff_accel off it is the filter's velocity exactly."""
-    sim = tracking(ticks=0, speed_mm_s=600.0, target_accel=5.0, ff_accel=accel)
+    ff_accel off it is the filter's velocity exactly (both unweighed: ff_weigh off)."""
+    sim = tracking(ticks=0, speed_mm_s=600.0, target_accel=5.0, ff_accel=accel, ff_weigh=False)
     ctrl = sim.controller
     assert isinstance(ctrl.filter, IMMTargetFilter)
     factors = []

@@ -10,9 +10,9 @@ from avs_viz.errors import ConfigError
 from avs_viz.sim import Simulation
 
 
-def reference_alpha(pairs, window, span, prior):
-    """The weight from the whole history at once: the judgement ``k`` sums the last ``span``
-    pairs up to ``k``, weighted ``lam^(K-k)``, plus the prior; least squares, clipped."""
+def reference_target(pairs, window, span, prior):
+    """The least-squares weight from the whole history at once: the judgement ``k`` sums the
+    last ``span`` pairs up to ``k``, weighted ``lam^(K-k)``, plus the prior; clipped."""
     lam = 1.0 - 1.0 / window
     p = np.array([q[0] for q in pairs])
     o = np.array([q[1] for q in pairs])
@@ -28,38 +28,42 @@ def reference_alpha(pairs, window, span, prior):
 
 
 @pytest.mark.parametrize("span", [1, 4])
-def test_the_weight_is_the_clipped_least_squares_fit_of_the_predictions_on_what_came(span):
+def test_the_weight_follows_the_clipped_least_squares_fit_of_the_predictions_on_what_came(span):
     rng = np.random.default_rng(3)
     m, lead, window = 4, 3, 12.0
     w = FeedForwardWeight(m, window, span)
     preds, pairs = [], []
+    alpha = np.ones(m)
     gains = np.array([0.5, 1.0, -0.7, 2.0])  # what the observations are of the predictions, per coordinate
-    for k in range(60):
+    for k in range(120):
         if k >= lead:  # the prediction issued lead ticks ago is judged against this tick's observation
             o = gains * preds[k - lead] + rng.normal(0.0, 5.0, m)
-            alpha = w.observe(o)
             pairs.append((preds[k - lead], o))
-            np.testing.assert_allclose(alpha, reference_alpha(pairs, window, span, w.PRIOR_PX_S**2), rtol=1e-12)
+            target = reference_target(pairs, window, span, w.PRIOR_PX_S**2)
+            alpha = alpha + (target - alpha) / window  # followed with the window's time constant
+            np.testing.assert_allclose(w.observe(o), alpha, rtol=1e-12)
         p = rng.normal(0.0, 100.0, m)
         preds.append(p)
         w.issue(p, lead)
-    assert 0.3 < alpha[0] < 0.7 and alpha[1] > 0.8 and alpha[2] == 0.0 and alpha[3] == 1.0
+    assert 0.3 < alpha[0] < 0.7 and alpha[1] > 0.8 and alpha[2] < 0.01 and alpha[3] > 0.99
 
 
 def test_the_weight_starts_at_one_skips_unobserved_ticks_and_resets():
     w = FeedForwardWeight(2, 10.0)
-    p = np.array([100.0, 100.0])
+    p, o1, o2 = np.array([100.0, 100.0]), np.array([-100.0, 50.0]), np.array([100.0, 100.0])
     np.testing.assert_array_equal(w.alpha, [1.0, 1.0])
     w.issue(p, 2)  # tick 0, due at tick 2
-    np.testing.assert_array_equal(w.observe(np.array([-100.0, 50.0])), [1.0, 1.0])  # tick 1: nothing due
+    np.testing.assert_array_equal(w.observe(o1), [1.0, 1.0])  # tick 1: nothing due
     w.issue(p, 2)  # tick 1, due at 3
-    alpha = w.observe(np.array([-100.0, 50.0]))  # tick 2: the first prediction judged
-    assert alpha[0] == 0.0 and 0.4 < alpha[1] < 0.6
+    alpha = w.observe(o1)  # tick 2: the first prediction judged
+    expected = 1.0 + (reference_target([(p, o1)], 10.0, 1, w.PRIOR_PX_S**2) - 1.0) / 10.0
+    np.testing.assert_allclose(alpha, expected, rtol=1e-12)
+    assert alpha[0] < alpha[1] < 1.0
     w.issue(p, 2)  # tick 2, due at 4; tick 3 observes nothing: the second prediction goes unjudged
     w.issue(p, 2)  # tick 3, due at 5
-    alpha = w.observe(np.array([100.0, 100.0]))  # tick 4: the third prediction judged
-    pairs = [(p, np.array([-100.0, 50.0])), (p, np.array([100.0, 100.0]))]
-    np.testing.assert_allclose(alpha, reference_alpha(pairs, 10.0, 1, w.PRIOR_PX_S**2), rtol=1e-12)
+    alpha = w.observe(o2)  # tick 4: the third prediction judged
+    expected = expected + (reference_target([(p, o1), (p, o2)], 10.0, 1, w.PRIOR_PX_S**2) - expected) / 10.0
+    np.testing.assert_allclose(alpha, expected, rtol=1e-12)
     w.reset()
     np.testing.assert_array_equal(w.alpha, [1.0, 1.0])
     assert lead_ticks(0.08, 1 / 30) == 3 and lead_ticks(0.0, 1 / 30) == 1
@@ -74,11 +78,11 @@ def test_a_manoeuvre_excuses_the_predictions_in_flight_in_its_coordinates():
         alpha = w.observe(np.array([-100.0, -100.0]))
         w.issue(np.array([-100.0, -100.0]), 3)
     assert alpha[0] == 1.0  # excused: nothing judged in coordinate 0 but the prior
-    assert alpha[1] == 0.0  # judged: every one pointed the wrong way
+    assert alpha[1] < 0.8  # judged: every one pointed the wrong way
     for _ in range(3):  # the predictions after the reversal are judged again
         alpha = w.observe(np.array([100.0, 100.0]))
         w.issue(np.array([100.0, 100.0]), 3)
-    assert alpha[0] == 0.0
+    assert alpha[0] < 1.0
 
 
 def test_ff_weigh_is_a_setting_of_ours_and_off_in_the_published_preset():

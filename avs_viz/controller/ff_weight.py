@@ -26,7 +26,11 @@ miss), over an exponentially fading window of ``W`` judgements:
     \\qquad \\lambda = 1 - 1 / W
 
 (``c``: a prior of one tick at ``PRIOR_PX_S``, fading like the rest, that starts ``alpha``
-at 1: the model is trusted until it has been judged). The weight minimises the window's
+at 1: the model is trusted until it has been judged). ``alpha`` follows this target with the
+window's own time constant, :math:`\\alpha \\leftarrow \\alpha + (\\alpha^* - \\alpha) / W` per
+judgement: without that, the first reversal of a run the filter does not restart on (render
+vision, paper plant, Table 1's line at 900 mm/s, seed 0) swung it to 0 within five ticks,
+before the window held any cruise, and the error peaked at 35.6 px (10.6 unweighed). The weight minimises the window's
 squared prediction error :math:`\\sum \\lambda^{K-k} (O_k - \\alpha P_k)^2` over ``alpha``;
 clipped to ``[0, 1]`` it is never worse there than feeding nothing forward (``alpha = 0``)
 nor than the model unweighed (``alpha = 1``). Both the velocity and the acceleration the
@@ -104,7 +108,11 @@ class FeedForwardWeight:
                 o_sum = sum(q[1] for q in self._pairs)  # O_k: the displacement observed
                 self._po = self.lam * self._po + p_sum * o_sum
                 self._pp = self.lam * self._pp + p_sum * p_sum
-        self.alpha = np.clip(self._po / self._pp, 0.0, 1.0)
+        # the least-squares weight, followed with the window's own time constant: a few
+        # judgements (a first reversal the filter did not restart on) cannot swing it at once
+        target = np.clip(self._po / self._pp, 0.0, 1.0)
+        alpha = self.alpha + (1.0 - self.lam) * (target - self.alpha)
+        self.alpha = alpha
         return self.alpha
 
     def manoeuvre(self, coordinates: np.ndarray) -> None:
