@@ -95,8 +95,8 @@ def test_the_acceleration_feed_forward_adds_the_filters_acceleration_or_nothing(
 
 def test_without_the_filter_the_feed_forward_is_the_last_ticks_target_motion_over_the_period():
     """ff_filter off: eq. 29's dx'_ro / T, with dx'_ro = x_o(k) - x'_o(k) (eq. 27); on a tick
-    without a VSTIF (ff_fill) the observed change less J dtheta, over T."""
-    sim = tracking(ticks=0, speed_mm_s=600.0, ff_filter=False)
+    without a VSTIF (ff_fill) the observed change less J dtheta, over T (unweighed: ff_weigh off)."""
+    sim = tracking(ticks=0, speed_mm_s=600.0, ff_filter=False, ff_weigh=False)
     ctrl = sim.controller
     assert isinstance(ctrl.filter, RawTargetMotion)
     T = ctrl.config.dt
