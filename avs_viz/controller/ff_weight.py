@@ -94,6 +94,8 @@ class FeedForwardWeight:
         self._due: deque[tuple[int, np.ndarray, np.ndarray]] = deque()
         self._tick = 0
         self._pairs: deque[tuple[np.ndarray, np.ndarray]] = deque(maxlen=self.span)
+        self._p_sum = np.zeros(self.m)  # (m,) the predictions of the span summed [px/s]
+        self._o_sum = np.zeros(self.m)  # (m,) the observations of the span summed [px/s]
         self.alpha = np.ones(self.m)
 
     def observe(self, velocity: np.ndarray) -> np.ndarray:
@@ -103,11 +105,15 @@ class FeedForwardWeight:
         o = np.asarray(velocity, dtype=float)
         for due, p, void in self._due:
             if due == self._tick:
-                self._pairs.append((np.where(void, 0.0, p), np.where(void, 0.0, o)))
-                p_sum = sum(q[0] for q in self._pairs)  # P_k: the displacement predicted over the span
-                o_sum = sum(q[1] for q in self._pairs)  # O_k: the displacement observed
-                self._po = self.lam * self._po + p_sum * o_sum
-                self._pp = self.lam * self._pp + p_sum * p_sum
+                pair = (np.where(void, 0.0, p), np.where(void, 0.0, o))
+                if len(self._pairs) == self.span:  # the oldest pair leaves the span
+                    old_p, old_o = self._pairs[0]
+                    self._p_sum, self._o_sum = self._p_sum - old_p, self._o_sum - old_o
+                self._pairs.append(pair)
+                self._p_sum = self._p_sum + pair[0]  # P_k: the displacement predicted over the span
+                self._o_sum = self._o_sum + pair[1]  # O_k: the displacement observed
+                self._po = self.lam * self._po + self._p_sum * self._o_sum
+                self._pp = self.lam * self._pp + self._p_sum * self._p_sum
         # the least-squares weight, followed with the window's own time constant: a few
         # judgements (a first reversal the filter did not restart on) cannot swing it at once
         target = np.clip(self._po / self._pp, 0.0, 1.0)
