@@ -136,10 +136,11 @@ def test_render_start_up_at_two_pixels_keeps_the_target():
     """Render vision, 2 px, seed 6: with the default null-space pull towards the start posture
     (null_gain 2/s) the run is not lost within its 3 s. At 0.5/s the noise-driven commands turn
     the arm along its redundant directions until the target's template no longer matches, unless
-    the feed-forward is weighed by its uncertainty (ff_shrink, off by default; docs/hardware.md)."""
+    the feed-forward is weighed by its uncertainty (ff_shrink, off by default; docs/hardware.md).
+    All with ff_weigh off: the feed-forward weighed by its skill keeps the 0.5/s run too."""
     res = {}
     for null_gain, shrink in ((None, False), (0.5, False), (0.5, True)):
-        run = RunConfig(duration=3.0, seed=6).with_(vision="render", noise_px=2.0, ff_shrink=shrink)
+        run = RunConfig(duration=3.0, seed=6).with_(vision="render", noise_px=2.0, ff_shrink=shrink, ff_weigh=False)
         if null_gain is not None:
             run = run.with_(null_gain=null_gain)
         res[null_gain, shrink] = Simulation(run).run()
