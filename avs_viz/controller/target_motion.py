@@ -334,6 +334,7 @@ class IMMTargetFilter(_Kinematics):
         self._x = np.zeros((self.m, 3))
         self._surprise = np.zeros(self.m)  # (m,) the sign of last tick's held surprise, 0: none
         self._v_peak = np.zeros(self.m)  # (m,) [px/s] the recent peak speed, decaying by PEAK_DECAY a tick
+        self.restarted = np.zeros(self.m, dtype=bool)
         self.n = 0
 
     def update(self, dx_target: np.ndarray) -> np.ndarray:
@@ -414,6 +415,8 @@ class IMMTargetFilter(_Kinematics):
             P[:, restart] = Pr
             mu[:, restart] = np.array([[0.99], [0.01]])
         self._xj, self._Pj, self._s = x, P, s
+        #: (m,) the coordinates restarted this update (a step of velocity no model predicted)
+        self.restarted = np.zeros(self.m, dtype=bool) if restart is None else restart
         self._x = x_hat = (mu[..., None] * x).sum(0)  # (m, 3)
         v = x_hat[:, 1]
         self._v_peak = np.maximum(np.abs(v), self.PEAK_DECAY * self._v_peak)
