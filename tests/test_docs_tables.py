@@ -566,3 +566,32 @@ def test_mujoco_md_where_the_worlds_disagree_is_the_committed_runs():
     for share in ((conv1 - conv0) / (mj_c - kin_c), (ext1 - ext0) / (mj_e - kin_e)):
         assert 0.35 < share < 0.65
     assert 0.35 < (ext1 / conv1 - ext0 / conv0) / (mj_e / mj_c - kin_e / kin_c) < 0.65
+
+
+def test_the_mujoco_paper_plant_figures_are_the_committed_table():
+    """README and docs/mujoco.md quote docs/table1_mujoco_paper beside our paper-plant table."""
+    mj = json.loads((DOCS / "table1_mujoco_paper" / "table1.json").read_text())
+    ours = json.loads((DOCS / "table1_plant_paper" / "table1.json").read_text())
+    assert mj["settings"]["world"] == "mujoco" and mj["settings"]["plant"] == "paper"
+    assert len(mj["runs"]) == 72 and not any(r["failed"] for r in mj["runs"])  # "no run lost"
+
+    def ratio(d, speed):
+        t = d["table"]
+        return t["projective12"]["rows"][speed]["mean"] / t["conventional"]["rows"][speed]["mean"]
+
+    rows = mj["table"]
+    for speed in ("150", "300", "600", "750", "900", "1200"):
+        ext, conv = rows["projective12"]["rows"][speed], rows["conventional"]["rows"][speed]
+        assert ext["max"] < conv["max"] and rows["dynamic-broyden"]["rows"][speed]["mean"] < conv["mean"]
+    peaks = [rows["projective12"]["rows"][s]["max"] for s in ("150", "300", "600", "750", "900", "1200")]
+    quotes = (
+        f"errs {ratio(mj, '300'):.2f}x conventional's mean at 300 mm/s and {ratio(mj, '1200'):.2f}x at 1200",
+        f"table: {ratio(ours, '300'):.2f}x and {ratio(ours, '1200'):.2f}x)",
+    )
+    for path in (README, DOCS / "mujoco.md"):
+        text = " ".join(path.read_text().split())
+        for words in quotes:
+            assert words in text, (path.name, words)
+    text = " ".join((DOCS / "mujoco.md").read_text().split())
+    assert f"its peak ({min(peaks):.1f}-{max(peaks):.1f} px)" in text
+    assert f"took {round(sum(r['wall_s'] for r in mj['runs']))} s" in text
