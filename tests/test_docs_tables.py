@@ -595,3 +595,23 @@ def test_the_mujoco_paper_plant_figures_are_the_committed_table():
     text = " ".join((DOCS / "mujoco.md").read_text().split())
     assert f"its peak ({min(peaks):.1f}-{max(peaks):.1f} px)" in text
     assert f"took {round(sum(r['wall_s'] for r in mj['runs']))} s" in text
+
+
+def test_the_readmes_mujoco_fig10_figures_are_the_committed_runs():
+    """README's Fig. 10 section quotes docs/fig10_mujoco.json (made with the figure)."""
+    doc = json.loads((ROOT / "docs" / "fig10_mujoco.json").read_text())
+    runs = doc["runs"]
+    assert doc["settings"]["world"] == "mujoco" and doc["settings"]["plant"] == "paper"
+    text = README.read_text()
+    section = " ".join(text[text.index("In the MuJoCo world (`--world mujoco`") : text.index("## Studies")].split())
+    expected = {
+        "conventional 10.36 px": runs["conventional AVS"]["mean_error_px"],
+        "extended 2.45 px": runs["extended AVS (ours)"]["mean_error_px"],
+        "conventional 10.80 px": runs["conventional AVS, as published"]["mean_error_px"],
+        "(86.3 px mean)": runs["extended AVS, as published"]["mean_error_px"],
+    }
+    for words, value in expected.items():
+        assert words in section, words
+        assert agrees(re.findall(r"[\d.]+", words)[-1], value), (words, value)
+    assert runs["extended AVS, as published"]["lost"] and not runs["extended AVS (ours)"]["lost"]
+    assert not runs["conventional AVS, as published"]["lost"]

@@ -90,7 +90,7 @@ def main(argv=None) -> int:
         print(f"fig10: error: {e}", file=sys.stderr)
         return 2
     title = (
-        f"Fig. 10 in our world: {args.speed:g} mm/s, {args.vision} vision, {args.plant} plant, "
+        f"Fig. 10 from our runs: {args.speed:g} mm/s, {args.vision} vision, {args.plant} plant, "
         f"{args.world} world, seed {args.seed}"
     )
     plot(series, title, args.out)
