@@ -1141,10 +1141,10 @@ def mujoco_rows(ticks: int, demo_seconds: float, speed_mm_s: float = 900.0, log=
         )
     from avs_viz.config import RunConfig
 
-    rows += _demo_rows(RunConfig(duration=20.0).with_(vision="render", world="mujoco"), demo_seconds, "mujoco/demo")
-    for r in rows[-4:]:
+    demo = _demo_rows(RunConfig(duration=20.0).with_(vision="render", world="mujoco"), demo_seconds, "mujoco/demo")
+    for r in demo:
         r.stage = r.stage.replace("control thread", "MuJoCo: control thread", 1)
-    return rows
+    return rows + demo
 
 
 # ---------------------------------------------------------------------------- scaling

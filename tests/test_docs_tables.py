@@ -461,21 +461,48 @@ def test_controller_hardware_md_figures_of_the_committed_tables():
         assert not any(r["failed"] for r in read_rows(DOCS / "studies" / name).values()), name
 
 
-def test_the_readmes_fig10_figures_are_the_committed_runs():
-    """README's Fig. 10 section quotes docs/fig10.json (made with the figure)."""
-    runs = json.loads((ROOT / "docs" / "fig10.json").read_text())["runs"]
+FIG10_QUOTES = (
+    # (the JSON made with the figure, its world, the README's words from .. to, the quotes and their runs)
+    (
+        "fig10.json",
+        "kinematic",
+        ("## The paper's Fig. 10", "In the MuJoCo world (`--world mujoco`"),
+        {
+            "conventional 10.77 px": "conventional AVS",
+            "extended 2.88 px": "extended AVS (ours)",
+            "conventional 12.88 px": "conventional AVS, as published",
+            "(145 px mean)": "extended AVS, as published",
+        },
+    ),
+    (
+        "fig10_mujoco.json",
+        "mujoco",
+        ("In the MuJoCo world (`--world mujoco`", "## Studies"),
+        {
+            "conventional 10.36 px": "conventional AVS",
+            "extended 2.45 px": "extended AVS (ours)",
+            "conventional 10.80 px": "conventional AVS, as published",
+            "(86.3 px mean)": "extended AVS, as published",
+        },
+    ),
+)
+
+
+@pytest.mark.parametrize("name, world, bounds, quotes", FIG10_QUOTES, ids=[q[0] for q in FIG10_QUOTES])
+def test_the_readmes_fig10_figures_are_the_committed_runs(name, world, bounds, quotes):
+    """README's Fig. 10 section quotes docs/fig10*.json (made with the figure): in each world the
+    published extended AVS loses the target, the published conventional and ours do not."""
+    doc = json.loads((ROOT / "docs" / name).read_text())
+    runs = doc["runs"]
+    assert doc["settings"]["world"] == world and doc["settings"]["plant"] == "paper"
     text = README.read_text()
-    section = " ".join(text[text.index("## The paper's Fig. 10") : text.index("## Studies")].split())
-    expected = {
-        "conventional 10.77 px": runs["conventional AVS"]["mean_error_px"],
-        "extended 2.88 px": runs["extended AVS (ours)"]["mean_error_px"],
-        "conventional 12.88 px": runs["conventional AVS, as published"]["mean_error_px"],
-        "(145 px mean)": runs["extended AVS, as published"]["mean_error_px"],
-    }
-    for words, value in expected.items():
+    section = " ".join(text[text.index(bounds[0]) : text.index(bounds[1])].split())
+    for words, run in quotes.items():
         assert words in section, words
+        value = runs[run]["mean_error_px"]
         assert agrees(re.findall(r"[\d.]+", words)[-1], value), (words, value)
     assert runs["extended AVS, as published"]["lost"] and not runs["extended AVS (ours)"]["lost"]
+    assert not runs["conventional AVS, as published"]["lost"]
 
 
 def test_the_readmes_mujoco_figures_are_the_committed_table():
@@ -595,23 +622,3 @@ def test_the_mujoco_paper_plant_figures_are_the_committed_table():
     text = " ".join((DOCS / "mujoco.md").read_text().split())
     assert f"its peak ({min(peaks):.1f}-{max(peaks):.1f} px)" in text
     assert f"took {round(sum(r['wall_s'] for r in mj['runs']))} s" in text
-
-
-def test_the_readmes_mujoco_fig10_figures_are_the_committed_runs():
-    """README's Fig. 10 section quotes docs/fig10_mujoco.json (made with the figure)."""
-    doc = json.loads((ROOT / "docs" / "fig10_mujoco.json").read_text())
-    runs = doc["runs"]
-    assert doc["settings"]["world"] == "mujoco" and doc["settings"]["plant"] == "paper"
-    text = README.read_text()
-    section = " ".join(text[text.index("In the MuJoCo world (`--world mujoco`") : text.index("## Studies")].split())
-    expected = {
-        "conventional 10.36 px": runs["conventional AVS"]["mean_error_px"],
-        "extended 2.45 px": runs["extended AVS (ours)"]["mean_error_px"],
-        "conventional 10.80 px": runs["conventional AVS, as published"]["mean_error_px"],
-        "(86.3 px mean)": runs["extended AVS, as published"]["mean_error_px"],
-    }
-    for words, value in expected.items():
-        assert words in section, words
-        assert agrees(re.findall(r"[\d.]+", words)[-1], value), (words, value)
-    assert runs["extended AVS, as published"]["lost"] and not runs["extended AVS (ours)"]["lost"]
-    assert not runs["conventional AVS, as published"]["lost"]
